@@ -1,0 +1,6 @@
+"""How an action is chosen for a given context: each optimised over the action, context fixed."""
+
+from bothrow.acquisition.base import Acquisition, ProbabilityOfSuccess, optimize_action
+from bothrow.acquisition.greedy import EpsilonGreedy, Greedy
+
+__all__ = ["Acquisition", "EpsilonGreedy", "Greedy", "ProbabilityOfSuccess", "optimize_action"]

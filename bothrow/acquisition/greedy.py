@@ -1,0 +1,68 @@
+"""Greedy and epsilon-greedy action choice (the paper's exploration)."""
+
+from __future__ import annotations
+
+import numpy as np
+from botorch.acquisition import AcquisitionFunction
+from torch import Tensor
+
+from bothrow.acquisition.base import Acquisition, ProbabilityOfSuccess
+from bothrow.errors import InvalidInput
+from bothrow.models.base import SuccessModel
+
+__all__ = ["EpsilonGreedy", "Greedy"]
+
+
+class Greedy(Acquisition):
+    """Maximise the mean success probability (the paper's Eq. 2).
+
+    Args:
+        num_restarts: L-BFGS-B starts; the paper uses 20.
+        raw_samples: Candidates screened for the starts; None means the starts are uniform
+            random, as in the paper.
+    """
+
+    name = "greedy"
+
+    def __init__(self, num_restarts: int = 20, raw_samples: int | None = None) -> None:
+        super().__init__(num_restarts, raw_samples)
+
+    def function(self, model: SuccessModel, rng: np.random.Generator) -> AcquisitionFunction:
+        """:class:`~bothrow.acquisition.base.ProbabilityOfSuccess` of ``model``."""
+        return ProbabilityOfSuccess(model)
+
+
+class EpsilonGreedy(Acquisition):
+    """With probability ``epsilon`` a uniform random action, else the inner acquisition's choice.
+
+    Args:
+        epsilon: Exploration probability in [0, 1]; the paper uses 0.1.
+        inner: What to do otherwise (greedy with the paper's 20 random restarts by default).
+    """
+
+    name = "epsilon-greedy"
+    deterministic = False
+
+    def __init__(self, epsilon: float = 0.1, inner: Acquisition | None = None) -> None:
+        if not 0.0 <= float(epsilon) <= 1.0:
+            raise InvalidInput(f"epsilon={epsilon!r} is outside [0, 1]")
+        self.epsilon = float(epsilon)
+        self.inner = inner or Greedy()
+        super().__init__(self.inner.num_restarts, self.inner.raw_samples)
+
+    def function(self, model: SuccessModel, rng: np.random.Generator) -> AcquisitionFunction:
+        """The inner acquisition's function (used when exploiting)."""
+        return self.inner.function(model, rng)
+
+    def choose(
+        self, model: SuccessModel, context: Tensor, action_dim: int, rng: np.random.Generator
+    ) -> Tensor:
+        """Explore uniformly with probability ``epsilon``, else defer to the inner acquisition."""
+        import torch
+
+        if rng.random() < self.epsilon:
+            return torch.as_tensor(rng.random(action_dim), dtype=torch.float64)
+        return self.inner.choose(model, context, action_dim, rng)
+
+    def __repr__(self) -> str:
+        return f"EpsilonGreedy(epsilon={self.epsilon})"

@@ -1,0 +1,67 @@
+"""The ``bothrow`` command.
+
+Each subcommand lives in its own module under :mod:`bothrow.commands`, which defines
+``register(subparsers)``; the modules import their heavy dependencies only when run, so
+``bothrow --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+from collections.abc import Sequence
+
+from bothrow.errors import BothrowError
+
+__all__ = ["build_parser", "main"]
+
+#: Subcommand modules, in the order ``--help`` lists them.
+COMMANDS = ("demo", "learn", "runs", "study", "map", "emulate", "camera")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser with every subcommand registered."""
+    from bothrow import __version__
+
+    parser = argparse.ArgumentParser(
+        prog="bothrow", description="Learn to throw objects into buckets beside a conveyor."
+    )
+    parser.add_argument("--version", action="version", version=f"bothrow {__version__}")
+    parser.add_argument("-v", "--verbose", action="count", default=0, help="more logging")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in COMMANDS:
+        try:
+            module = importlib.import_module(f"bothrow.commands.{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name != f"bothrow.commands.{name}":
+                raise
+            continue
+        module.register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the ``bothrow`` command line; returns the exit status."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(
+        level=logging.WARNING - 10 * min(args.verbose, 2),
+        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+    )
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except BothrowError as exc:
+        print(f"bothrow: error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("bothrow: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

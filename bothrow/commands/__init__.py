@@ -1,0 +1,1 @@
+"""Subcommands of the ``bothrow`` command line, one module each."""

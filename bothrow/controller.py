@@ -1,0 +1,267 @@
+"""The controller: a model, an acquisition and a space; it chooses throws and learns from them."""
+
+from __future__ import annotations
+
+import logging
+import time
+import warnings
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from bothrow.acquisition.base import Acquisition
+from bothrow.acquisition.greedy import Greedy
+from bothrow.errors import FitWarning, InvalidInput
+from bothrow.models.base import SuccessModel
+from bothrow.space import Space, paper_space
+from bothrow.types import Outcome
+
+__all__ = ["Controller", "PRESETS", "register_preset"]
+
+log = logging.getLogger(__name__)
+
+#: Preset builders by name: ``builder(space, seed, refit_every, **kwargs) -> Controller``.
+PRESETS: dict[str, Callable[..., Controller]] = {}
+
+
+def register_preset(name: str) -> Callable[[Callable[..., Controller]], Callable[..., Controller]]:
+    """Register a controller preset under ``name`` (a decorator)."""
+
+    def deco(builder: Callable[..., Controller]) -> Callable[..., Controller]:
+        PRESETS[name] = builder
+        return builder
+
+    return deco
+
+
+class Controller:
+    """Chooses throws for contexts and learns ``P(success | s, a)`` from their outcomes.
+
+    Before its first fit the controller knows nothing and throws uniformly random actions
+    (the paper's initialisation). After that, :meth:`act` asks the acquisition and :meth:`best`
+    maximises the mean success probability. Everything stochastic draws from the controller's
+    own generator, so a run is reproducible from its seed.
+
+    Args:
+        space: Context and action spaces.
+        model: An unfitted (or previously fitted) success model.
+        acquisition: How exploratory actions are chosen.
+        refit_every: Refit after this many known outcomes (1: after every throw; 0: never on
+            its own, only when :meth:`refit` is called).
+        seed: Seed or generator for every random choice.
+        greedy: How :meth:`best` is optimised (defaults to :class:`Greedy` with the
+            acquisition's restart settings).
+        name: Name for reports (the preset name for presets).
+
+    Example:
+        >>> ctrl = Controller.preset("paper", seed=0)
+        >>> a = ctrl.act(0.1)
+        >>> a.shape
+        (3,)
+    """
+
+    def __init__(
+        self,
+        space: Space,
+        model: SuccessModel,
+        acquisition: Acquisition,
+        refit_every: int = 1,
+        seed: int | np.random.Generator | None = None,
+        greedy: Acquisition | None = None,
+        name: str | None = None,
+    ) -> None:
+        if int(refit_every) < 0:
+            raise InvalidInput(f"refit_every={refit_every!r} must be >= 0")
+        self.space = space
+        self.model = model
+        self.acquisition = acquisition
+        self.greedy = greedy or Greedy(acquisition.num_restarts, acquisition.raw_samples)
+        self.refit_every = int(refit_every)
+        self.rng = np.random.default_rng(seed)
+        self.name = name or f"{model.name}-{acquisition.name}"
+        self._X: list[np.ndarray] = []
+        self._y: list[float] = []
+        self.n_unknown = 0
+        self._since_refit = 0
+        self.last_refit_seconds: float | None = None
+        self.refit_count = 0
+        self.failed_refits = 0
+
+    # -- construction -------------------------------------------------------------------------
+
+    @classmethod
+    def preset(
+        cls,
+        name: str,
+        seed: int | np.random.Generator | None = 0,
+        space: Space | None = None,
+        refit_every: int = 1,
+        **kwargs: Any,
+    ) -> Controller:
+        """Build a named preset: ``"paper"`` (MLP + epsilon-greedy), and the GP presets.
+
+        Args:
+            name: Preset name; :data:`PRESETS` lists them.
+            seed: Seed or generator.
+            space: Spaces (the paper preset by default).
+            refit_every: Refit schedule (see :class:`Controller`).
+            **kwargs: Preset-specific options (e.g. ``epsilon`` for ``"paper"``).
+
+        Raises:
+            InvalidInput: For an unknown preset name.
+        """
+        import bothrow.presets  # noqa: F401  (registers the built-in presets)
+
+        if name not in PRESETS:
+            raise InvalidInput(f"unknown preset {name!r}; known: {', '.join(sorted(PRESETS))}")
+        return PRESETS[name](space or paper_space(), seed, refit_every, **kwargs)
+
+    # -- data ---------------------------------------------------------------------------------
+
+    @property
+    def n_observations(self) -> int:
+        """Number of known outcomes observed (the training set size)."""
+        return len(self._y)
+
+    def training_data(self) -> tuple[Tensor, Tensor]:
+        """The training set in the unit cube: ``X`` (``n x d``) and ``y`` (``n``)."""
+        d = self.space.dim
+        X = np.asarray(self._X, dtype=np.float64).reshape(-1, d)
+        return torch.as_tensor(X), torch.as_tensor(np.asarray(self._y, dtype=np.float64))
+
+    def _context_unit(self, context: Any) -> Tensor:
+        s = self.space.context.validate(context)
+        return torch.as_tensor(self.space.context.to_unit(s), dtype=torch.float64)
+
+    def observe(self, context: Any, action: Any, outcome: Any) -> bool:
+        """Record one throw; refit when the schedule says so.
+
+        An unknown outcome is counted but never trained on.
+
+        Args:
+            context: The context the throw was made at.
+            action: The action thrown.
+            outcome: An :class:`~bothrow.types.Outcome` or a 0/1 label.
+
+        Returns:
+            Whether a refit happened (and succeeded).
+
+        Raises:
+            InvalidInput: If the context, action or outcome is invalid; nothing is recorded.
+        """
+        s = self.space.context.validate(context)
+        a = self.space.action.validate(action)
+        r = Outcome.from_label(outcome)
+        if not r.known:
+            self.n_unknown += 1
+            return False
+        self._X.append(np.concatenate([self.space.context.to_unit(s), self.space.action.to_unit(a)]))
+        self._y.append(float(r.code))
+        self._since_refit += 1
+        if self.refit_every and self._since_refit >= self.refit_every:
+            return self.refit()
+        return False
+
+    # -- fitting ------------------------------------------------------------------------------
+
+    def fit_model(self, X: Tensor, y: Tensor, seed: int) -> SuccessModel:
+        """Fit a new model on ``X``, ``y`` warm-started from the current one (no state change)."""
+        return self.model.fitted(X, y, seed=seed)
+
+    def refit(self) -> bool:
+        """Refit the model on every known outcome so far.
+
+        A fit that raises (non-PSD matrix, NaN loss, ...) keeps the last good model and emits a
+        :class:`~bothrow.errors.FitWarning`; the controller keeps working.
+
+        Returns:
+            Whether the new model was installed.
+        """
+        self._since_refit = 0
+        if not self._y:
+            return False
+        X, y = self.training_data()
+        seed = int(self.rng.integers(2**31))
+        start = time.perf_counter()
+        try:
+            model = self.fit_model(X, y, seed)
+        except Exception as exc:  # noqa: BLE001 - any numerical failure must not stop the cell
+            self.failed_refits += 1
+            warnings.warn(
+                f"refit of {self.model.name!r} on {len(y)} throws failed ({exc!r}); "
+                "keeping the last good model",
+                FitWarning,
+                stacklevel=2,
+            )
+            return False
+        self.last_refit_seconds = time.perf_counter() - start
+        self.model = model
+        self.refit_count += 1
+        log.debug("refit %s on %d throws in %.3f s", model.name, len(y), self.last_refit_seconds)
+        return True
+
+    # -- decisions ----------------------------------------------------------------------------
+
+    def _random_action(self) -> np.ndarray:
+        return self.space.action.sample(self.rng)
+
+    def _decide(self, acquisition: Acquisition, context: Any) -> np.ndarray:
+        u = self._context_unit(context)
+        if not self.model.is_fitted:
+            return self._random_action()
+        a_u = acquisition.choose(self.model, u, self.space.action.dim, self.rng)
+        a = self.space.action.clip(self.space.action.from_unit(a_u.numpy()))
+        return self.space.action.validate(a)
+
+    def act(self, context: Any) -> np.ndarray:
+        """Choose an exploratory action for ``context`` (SI units, shape ``d_a``, in bounds)."""
+        return self._decide(self.acquisition, context)
+
+    def best(self, context: Any) -> np.ndarray:
+        """The greedy action for ``context``: the maximiser of the mean success probability."""
+        return self._decide(self.greedy, context)
+
+    def _joint(self, context: Any, action: Any) -> tuple[Tensor, bool]:
+        S = np.asarray(context, dtype=np.float64)
+        A = np.asarray(action, dtype=np.float64)
+        single = A.ndim == 1
+        A2 = np.atleast_2d(A)
+        S2 = S.reshape(-1, self.space.context.dim) if S.ndim else np.full((1, 1), float(S))
+        if S2.shape[0] == 1 and A2.shape[0] > 1:
+            S2 = np.repeat(S2, A2.shape[0], axis=0)
+        return torch.as_tensor(self.space.joint_unit(S2, A2)), single
+
+    def success_probability(self, context: Any, action: Any) -> Any:
+        """Mean ``P(success)`` at one (context, action) pair (a float) or a batch (an array)."""
+        if not self.model.is_fitted:
+            raise InvalidInput("the controller has no fitted model yet: observe some throws first")
+        X, single = self._joint(context, action)
+        with torch.no_grad():
+            p = self.model.probability(X).numpy()
+        return float(p[0]) if single else p
+
+    def success_interval(self, context: Any, action: Any, level: float = 0.9) -> Any:
+        """Credible band ``(lower, upper)`` of ``P(success)`` at ``level`` (GP models only).
+
+        Raises:
+            NotImplementedError: For a model without uncertainty (the paper's MLP).
+            InvalidInput: For a level outside (0, 1).
+        """
+        if not 0.0 < float(level) < 1.0:
+            raise InvalidInput(f"level={level!r} is outside (0, 1)")
+        if not self.model.is_fitted:
+            raise InvalidInput("the controller has no fitted model yet: observe some throws first")
+        X, single = self._joint(context, action)
+        with torch.no_grad():
+            lo, hi = self.model.interval(X, level)
+        lo_n, hi_n = lo.numpy(), hi.numpy()
+        return (float(lo_n[0]), float(hi_n[0])) if single else (lo_n, hi_n)
+
+    def __repr__(self) -> str:
+        return (
+            f"Controller({self.name!r}, model={self.model.name!r}, acquisition={self.acquisition!r}, "
+            f"refit_every={self.refit_every}, n={self.n_observations})"
+        )

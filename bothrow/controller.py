@@ -158,7 +158,9 @@ class Controller:
         if not r.known:
             self.n_unknown += 1
             return False
-        self._X.append(np.concatenate([self.space.context.to_unit(s), self.space.action.to_unit(a)]))
+        self._X.append(
+            np.concatenate([self.space.context.to_unit(s), self.space.action.to_unit(a)])
+        )
         self._y.append(float(r.code))
         self._since_refit += 1
         if self.refit_every and self._since_refit >= self.refit_every:
@@ -262,6 +264,7 @@ class Controller:
 
     def __repr__(self) -> str:
         return (
-            f"Controller({self.name!r}, model={self.model.name!r}, acquisition={self.acquisition!r}, "
-            f"refit_every={self.refit_every}, n={self.n_observations})"
+            f"Controller({self.name!r}, model={self.model.name!r}, "
+            f"acquisition={self.acquisition!r}, refit_every={self.refit_every}, "
+            f"n={self.n_observations})"
         )

@@ -23,7 +23,7 @@ def _paper(
     hidden: tuple[int, ...] = (70, 80),
     **kwargs: Any,
 ) -> Controller:
-    """The paper's method: MLP (70, 80) + epsilon-greedy, greedy by L-BFGS-B from 20 random starts."""
+    """The paper's method: MLP (70, 80), epsilon-greedy, L-BFGS-B greedy from 20 random starts."""
     greedy = Greedy(num_restarts=20, raw_samples=None)
     return Controller(
         space,

@@ -90,8 +90,7 @@ class Box:
                 arr = arr[:, None]
             if arr.ndim != 2 or arr.shape[1] != self.dim:
                 raise InvalidInput(
-                    f"{what} batch has shape {arr.shape}; expected (n, {self.dim}) for "
-                    f"{self.names}"
+                    f"{what} batch has shape {arr.shape}; expected (n, {self.dim}) for {self.names}"
                 )
         else:
             if arr.ndim == 0 and self.dim == 1:
@@ -260,12 +259,16 @@ class Space:
 
 
 PAPER_CONTEXT = ContextSpace(("s",), (-0.2,), (0.2,), ("m",))
-PAPER_ACTION = ActionSpace(("t", "y", "z"), (0.060, 0.04, 0.04), (0.110, 0.10, 0.09), ("s", "m", "m"))
+PAPER_ACTION = ActionSpace(
+    ("t", "y", "z"), (0.060, 0.04, 0.04), (0.110, 0.10, 0.09), ("s", "m", "m")
+)
 
 
 def paper_space() -> Space:
-    """The paper's cell: ``s`` in [-0.2, 0.2] m; ``t`` in [60, 110] ms, ``y`` in [0.04, 0.10] m,
-    ``z`` in [0.04, 0.09] m.
+    """The paper's cell as a :class:`Space`.
+
+    ``s`` in [-0.2, 0.2] m; ``t`` in [60, 110] ms, ``y`` in [0.04, 0.10] m, ``z`` in
+    [0.04, 0.09] m.
 
     Example:
         >>> paper_space().action.names

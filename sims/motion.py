@@ -1,4 +1,4 @@
-"""The throwing move shared by every simulator: a smooth point-to-point profile under limits.
+r"""The throwing move shared by every simulator: a smooth point-to-point profile under limits.
 
 Time ``0`` is the throw trigger. The move starts ``latency`` seconds later and carries the
 gripper from the pick pose ``(s, h0)`` by the displacement ``(y, z)`` (towards the bucket, up)
@@ -6,11 +6,11 @@ along a straight line with the cycloidal (sine-acceleration) profile
 
 .. math::
 
-    u(\\sigma) = \\sigma - \\frac{\\sin 2\\pi\\sigma}{2\\pi}, \\quad \\sigma = (\\tau - L) / T,
+    u(\sigma) = \sigma - \frac{\sin 2\pi\sigma}{2\pi}, \quad \sigma = (\tau - L) / T,
 
-whose peak speed is :math:`2D/T` and peak acceleration :math:`2\\pi D/T^2` for a path of length
-:math:`D = \\sqrt{y^2 + z^2}`. The duration is the shortest one that respects both limits,
-:math:`T = \\max(2D / v_{max}, \\sqrt{2\\pi D / a_{max}})`. The gripper *open command* is sent
+whose peak speed is :math:`2D/T` and peak acceleration :math:`2\pi D/T^2` for a path of length
+:math:`D = \sqrt{y^2 + z^2}`. The duration is the shortest one that respects both limits,
+:math:`T = \max(2D / v_{max}, \sqrt{2\pi D / a_{max}})`. The gripper *open command* is sent
 at the action's ``t``; the pneumatic gripper really lets go ``delay`` seconds later, and the
 object leaves with the gripper's position and velocity at that instant.
 """

@@ -104,9 +104,7 @@ class MLPModel(DeterministicModel, SuccessModel):
                     - bound
                 )
                 lin.bias.copy_(
-                    torch.rand(lin.bias.shape, generator=generator, dtype=torch.float64)
-                    * 2
-                    * bound
+                    torch.rand(lin.bias.shape, generator=generator, dtype=torch.float64) * 2 * bound
                     - bound
                 )
 

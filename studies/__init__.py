@@ -1,0 +1,1 @@
+"""Experiments that produce bothrow's figures and tables; one module per study."""

@@ -226,6 +226,23 @@ class Controller:
         """The greedy action for ``context``: the maximiser of the mean success probability."""
         return self._decide(self.greedy, context)
 
+    def best_many(self, contexts: Any) -> np.ndarray:
+        """Greedy actions for a batch of contexts (``m x d_s``, or ``m`` for a 1-D context).
+
+        One batched optimisation instead of ``m`` calls of :meth:`best`: what studies use to
+        score a policy and what tables of decisions are built from.
+
+        Returns:
+            Actions in SI units, shape ``m x d_a``.
+        """
+        S = self.space.context.validate_batch(contexts)
+        if not self.model.is_fitted:
+            return self.space.action.sample(self.rng, S.shape[0])
+        U = torch.as_tensor(self.space.context.to_unit(S), dtype=torch.float64)
+        A_u = self.greedy.choose_many(self.model, U, self.space.action.dim, self.rng)
+        A = self.space.action.clip(self.space.action.from_unit(A_u.numpy()))
+        return self.space.action.validate_batch(A)
+
     def _joint(self, context: Any, action: Any) -> tuple[Tensor, bool]:
         S = np.asarray(context, dtype=np.float64)
         A = np.asarray(action, dtype=np.float64)

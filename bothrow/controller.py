@@ -226,6 +226,29 @@ class Controller:
         """The greedy action for ``context``: the maximiser of the mean success probability."""
         return self._decide(self.greedy, context)
 
+    def _decide_many(self, acquisition: Acquisition, contexts: Any) -> np.ndarray:
+        S = self.space.context.validate_batch(contexts)
+        if not self.model.is_fitted:
+            return self.space.action.sample(self.rng, S.shape[0])
+        U = torch.as_tensor(self.space.context.to_unit(S), dtype=torch.float64)
+        A_u = acquisition.choose_many(self.model, U, self.space.action.dim, self.rng)
+        A = self.space.action.clip(self.space.action.from_unit(A_u.numpy()))
+        return self.space.action.validate_batch(A)
+
+    def act_many(self, contexts: Any) -> np.ndarray:
+        """Exploratory actions for a batch of contexts with the current model, in one batch.
+
+        Equivalent to calling :meth:`act` on each context without observing in between (the
+        paper's protocol chooses each dataset of 50 throws with one fixed model).
+
+        Args:
+            contexts: Shape ``m x d_s`` (or ``m`` for a one-dimensional context).
+
+        Returns:
+            Actions in SI units, shape ``m x d_a``.
+        """
+        return self._decide_many(self.acquisition, contexts)
+
     def best_many(self, contexts: Any) -> np.ndarray:
         """Greedy actions for a batch of contexts (``m x d_s``, or ``m`` for a 1-D context).
 
@@ -235,13 +258,7 @@ class Controller:
         Returns:
             Actions in SI units, shape ``m x d_a``.
         """
-        S = self.space.context.validate_batch(contexts)
-        if not self.model.is_fitted:
-            return self.space.action.sample(self.rng, S.shape[0])
-        U = torch.as_tensor(self.space.context.to_unit(S), dtype=torch.float64)
-        A_u = self.greedy.choose_many(self.model, U, self.space.action.dim, self.rng)
-        A = self.space.action.clip(self.space.action.from_unit(A_u.numpy()))
-        return self.space.action.validate_batch(A)
+        return self._decide_many(self.greedy, contexts)
 
     def _joint(self, context: Any, action: Any) -> tuple[Tensor, bool]:
         S = np.asarray(context, dtype=np.float64)

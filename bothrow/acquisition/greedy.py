@@ -64,5 +64,19 @@ class EpsilonGreedy(Acquisition):
             return torch.as_tensor(rng.random(action_dim), dtype=torch.float64)
         return self.inner.choose(model, context, action_dim, rng)
 
+    def choose_many(
+        self, model: SuccessModel, contexts: Tensor, action_dim: int, rng: np.random.Generator
+    ) -> Tensor:
+        """Explore each of the ``m`` contexts independently with probability ``epsilon``."""
+        import torch
+
+        m = contexts.shape[0]
+        explore = rng.random(m) < self.epsilon
+        out = torch.as_tensor(rng.random((m, action_dim)), dtype=torch.float64)
+        if (~explore).any():
+            keep = torch.as_tensor(~explore)
+            out[keep] = self.inner.choose_many(model, contexts[keep], action_dim, rng)
+        return out
+
     def __repr__(self) -> str:
         return f"EpsilonGreedy(epsilon={self.epsilon})"

@@ -126,26 +126,32 @@ class MLPModel(DeterministicModel, SuccessModel):
         gen = torch.Generator().manual_seed(int(seed))
         model._initialise(gen)
         opt = torch.optim.Adam(
-            model.net.parameters(), lr=self.learning_rate, betas=(0.9, 0.999), eps=1e-8
+            model.net.parameters(), lr=self.learning_rate, betas=(0.9, 0.999), eps=1e-8, fused=True
         )
         n = X.shape[0]
         batch = min(self.batch_size, n)
         weights = [lin.weight for lin in model._linears()]
-        loss_fn = nn.BCEWithLogitsLoss(reduction="mean")
+        loss_fn = nn.BCEWithLogitsLoss(reduction="sum")
         best, stale = math.inf, 0
         for epoch in range(self.max_epochs):
             perm = torch.randperm(n, generator=gen)
-            total = 0.0
+            total = torch.zeros((), dtype=torch.float64)
             for start in range(0, n, batch):
                 idx = perm[start : start + batch]
+                m = idx.shape[0]
                 opt.zero_grad()
-                logits = model.net(X[idx]).squeeze(-1)
-                penalty = sum((w * w).sum() for w in weights)
-                loss = loss_fn(logits, y[idx]) + 0.5 * self.alpha * penalty / idx.shape[0]
-                loss.backward()
+                loss = loss_fn(model.net(X[idx]).squeeze(-1), y[idx])
+                (loss / m).backward()
+                with torch.no_grad():
+                    # The L2 term alpha / 2 * ||W||^2 / m, its gradient added by hand (cheaper
+                    # than through autograd), and its value kept for the stopping rule.
+                    penalty = torch.zeros((), dtype=torch.float64)
+                    for w in weights:
+                        w.grad.add_(w, alpha=self.alpha / m)  # type: ignore[union-attr]
+                        penalty += (w * w).sum()
+                    total += loss.detach() + 0.5 * self.alpha * penalty
                 opt.step()
-                total += float(loss.detach()) * idx.shape[0]
-            epoch_loss = total / n
+            epoch_loss = float(total) / n
             if not math.isfinite(epoch_loss):
                 raise FloatingPointError(f"MLP loss is {epoch_loss} at epoch {epoch}")
             stale = stale + 1 if epoch_loss > best - self.tol else 0

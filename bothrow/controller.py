@@ -89,6 +89,8 @@ class Controller:
         self.last_refit_seconds: float | None = None
         self.refit_count = 0
         self.failed_refits = 0
+        #: Tabulated decisions for the current model (see :mod:`bothrow.table`), or None.
+        self.table: Any = None
 
     # -- construction -------------------------------------------------------------------------
 
@@ -136,7 +138,7 @@ class Controller:
         s = self.space.context.validate(context)
         return torch.as_tensor(self.space.context.to_unit(s), dtype=torch.float64)
 
-    def observe(self, context: Any, action: Any, outcome: Any) -> bool:
+    def observe(self, context: Any, action: Any, outcome: Any, refit: bool | None = None) -> bool:
         """Record one throw; refit when the schedule says so.
 
         An unknown outcome is counted but never trained on.
@@ -145,6 +147,8 @@ class Controller:
             context: The context the throw was made at.
             action: The action thrown.
             outcome: An :class:`~bothrow.types.Outcome` or a 0/1 label.
+            refit: None follows ``refit_every``; False never refits here (the online loop
+                refits in the background and installs the result with :meth:`install`).
 
         Returns:
             Whether a refit happened (and succeeded).
@@ -163,6 +167,8 @@ class Controller:
         )
         self._y.append(float(r.code))
         self._since_refit += 1
+        if refit is False:
+            return False
         if self.refit_every and self._since_refit >= self.refit_every:
             return self.refit()
         return False
@@ -205,6 +211,31 @@ class Controller:
         log.debug("refit %s on %d throws in %.3f s", model.name, len(y), self.last_refit_seconds)
         return True
 
+    def install(self, model: SuccessModel, table: Any = None, seconds: float | None = None) -> None:
+        """Swap in a model fitted elsewhere (a background refit), with its decision table.
+
+        The table is cleared, then the model and the table assigned (each assignment is atomic);
+        a decision uses the table only when it was built for the model it sees, so a decision
+        never mixes a model with another model's table.
+
+        Args:
+            model: A fitted model (from :meth:`fit_model`).
+            table: Its :class:`~bothrow.table.DecisionTable`, or None.
+            seconds: How long the fit took.
+        """
+        self.table = None
+        self.model = model
+        self.table = table
+        self.refit_count += 1
+        if seconds is not None:
+            self.last_refit_seconds = float(seconds)
+
+    def attach_table(self, table: Any) -> None:
+        """Use ``table`` (built for the current model) for :meth:`act` and :meth:`best`."""
+        if table is not None and table.model is not self.model:
+            raise InvalidInput("the decision table was built for another model")
+        self.table = table
+
     # -- decisions ----------------------------------------------------------------------------
 
     def _random_action(self) -> np.ndarray:
@@ -212,9 +243,16 @@ class Controller:
 
     def _decide(self, acquisition: Acquisition, context: Any) -> np.ndarray:
         u = self._context_unit(context)
-        if not self.model.is_fitted:
+        model = self.model
+        if not model.is_fitted:
             return self._random_action()
-        a_u = acquisition.choose(self.model, u, self.space.action.dim, self.rng)
+        table = self.table
+        if table is not None and table.model is model:
+            a_t = table.choose(acquisition, u.numpy(), self.rng)
+            if a_t is not None:
+                a = self.space.action.clip(self.space.action.from_unit(a_t))
+                return self.space.action.validate(a)
+        a_u = acquisition.choose(model, u, self.space.action.dim, self.rng)
         a = self.space.action.clip(self.space.action.from_unit(a_u.numpy()))
         return self.space.action.validate(a)
 

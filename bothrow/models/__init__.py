@@ -1,6 +1,7 @@
 """Success-probability models over the joint unit cube, all botorch ``Model`` objects."""
 
 from bothrow.models.base import SuccessModel
+from bothrow.models.gp import GPClassifier
 from bothrow.models.mlp import MLPModel
 
-__all__ = ["MLPModel", "SuccessModel"]
+__all__ = ["GPClassifier", "MLPModel", "SuccessModel"]

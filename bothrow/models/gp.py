@@ -1,0 +1,414 @@
+r"""The contextual GP classifier: a variational GP over (context, action) with a probit link.
+
+The latent function ``f(s, a)`` has a Gaussian-process prior with a constant mean and an ARD
+Matern-5/2 kernel with an output scale over the joint unit cube (the joint-kernel construction
+of contextual GP bandits, Krause & Ong 2011); an outcome is ``r ~ Bernoulli(Phi(f))``. The
+posterior is the whitened sparse variational approximation of Hensman et al. (2015): ``M``
+inducing points ``Z`` carry ``q(u) = N(m, S)``, and the ELBO
+
+.. math:: \sum_i E_{q(f_i)}[\log p(r_i | f_i)] - KL(q(u) \| p(u))
+
+is maximised with L-BFGS-B over the kernel's hyper-parameters and ``(m, S)`` together
+(botorch's ``fit_gpytorch_mll_scipy``, iterations capped).
+
+Cost control, because the sequential protocol refits after every throw:
+
+* up to ``max_inducing`` throws the inducing points *are* the throws (the approximation is then
+  exact up to the variational family); beyond that, a farthest-point subset of the throws of
+  that size, re-chosen each time the data double, so a fit is linear in the number of throws;
+* every fit is warm-started: hyper-parameters are copied and ``q(u)`` is initialised to the
+  previous posterior's marginal at the new inducing points (exact when the new points contain
+  the old ones), so a refit needs only a few iterations.
+
+The success probability averages the probit over the latent marginal:
+``P(r = 1) = Phi(mu / sqrt(1 + sigma^2))``.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+import warnings
+from typing import Any
+
+import gpytorch
+import numpy as np
+import torch
+from botorch.exceptions.warnings import OptimizationWarning
+from botorch.models.approximate_gp import ApproximateGPyTorchModel
+from botorch.optim.closures import ForwardBackwardClosure
+from botorch.optim.fit import fit_gpytorch_mll_scipy
+from gpytorch.distributions import MultivariateNormal
+from gpytorch.kernels import MaternKernel, RBFKernel, ScaleKernel
+from gpytorch.likelihoods import BernoulliLikelihood
+from gpytorch.means import ConstantMean
+from gpytorch.mlls import VariationalELBO
+from gpytorch.models import ApproximateGP
+from gpytorch.priors import GammaPrior
+from gpytorch.variational import CholeskyVariationalDistribution, VariationalStrategy
+from torch import Tensor
+
+from bothrow.errors import InvalidInput
+from bothrow.models.base import SuccessModel, as_tensor
+
+__all__ = ["GPClassifier", "farthest_point_subset"]
+
+log = logging.getLogger(__name__)
+
+_SQRT2 = math.sqrt(2.0)
+
+
+def _phi(x: Tensor) -> Tensor:
+    """Standard normal CDF, differentiable."""
+    return 0.5 * torch.erfc(-x / _SQRT2)
+
+
+def farthest_point_subset(X: Tensor, m: int) -> Tensor:
+    """Indices of ``m`` rows of ``X`` (``n x d``) chosen by greedy farthest-point traversal.
+
+    Deterministic: starts from the row closest to the centroid and repeatedly adds the row
+    farthest from those chosen, so the subset covers where the data are.
+
+    Args:
+        X: Points, shape ``n x d``.
+        m: Subset size, at most ``n``.
+
+    Returns:
+        Row indices, shape ``m`` (``long``).
+    """
+    n = X.shape[0]
+    if m >= n:
+        return torch.arange(n)
+    first = int(((X - X.mean(0)) ** 2).sum(-1).argmin())
+    chosen = [first]
+    dist = ((X - X[first]) ** 2).sum(-1)
+    for _ in range(m - 1):
+        i = int(dist.argmax())
+        chosen.append(i)
+        dist = torch.minimum(dist, ((X - X[i]) ** 2).sum(-1))
+    return torch.as_tensor(chosen, dtype=torch.long)
+
+
+class _LatentGP(ApproximateGP):
+    """The gpytorch variational GP of the latent function (whitened, Cholesky ``q(u)``)."""
+
+    def __init__(self, inducing: Tensor, kernel: str) -> None:
+        m, d = inducing.shape
+        dist = CholeskyVariationalDistribution(m, dtype=torch.float64)
+        strategy = VariationalStrategy(self, inducing, dist, learn_inducing_locations=False)
+        super().__init__(strategy)
+        self.mean_module = ConstantMean()
+        base: gpytorch.kernels.Kernel
+        lengthscale_prior = GammaPrior(3.0, 6.0)
+        if kernel == "matern":
+            base = MaternKernel(nu=2.5, ard_num_dims=d, lengthscale_prior=lengthscale_prior)
+        else:
+            base = RBFKernel(ard_num_dims=d, lengthscale_prior=lengthscale_prior)
+        self.covar_module = ScaleKernel(base, outputscale_prior=GammaPrior(2.0, 0.5))
+        self.double()
+        # q(u) starts at the whitened prior N(0, I) (gpytorch would add random noise).
+        strategy.variational_params_initialized.fill_(1)
+        with torch.no_grad():
+            base.lengthscale = torch.full((1, d), 0.3, dtype=torch.float64)
+            self.covar_module.outputscale = torch.tensor(4.0, dtype=torch.float64)
+            self.mean_module.constant.fill_(-1.0)
+
+    def forward(self, X: Tensor) -> MultivariateNormal:
+        """The prior at ``X``."""
+        return MultivariateNormal(self.mean_module(X), self.covar_module(X))
+
+
+class GPClassifier(ApproximateGPyTorchModel, SuccessModel):
+    """Probit GP classifier of ``P(success | s, a)`` with a sparse variational posterior.
+
+    Its botorch posterior is over the latent ``f``; :meth:`probability` and :meth:`interval`
+    map it through the probit. An unfitted classifier is the prior (one inducing point in the
+    middle of the cube with ``q(u)`` equal to the prior).
+
+    Args:
+        dim: Input dimension ``d_s + d_a``.
+        max_inducing: Inducing-point cap ``M`` (cost per fit ``O(n M^2)``).
+        kernel: ``"matern"`` (Matern-5/2, default) or ``"rbf"``.
+        maxiter: L-BFGS-B iteration cap of a fit from the prior.
+        warm_maxiter: Iteration cap of a warm-started refit.
+
+    Example:
+        >>> import torch
+        >>> g = torch.Generator().manual_seed(0)
+        >>> X = torch.rand(60, 2, generator=g, dtype=torch.float64)
+        >>> y = (X[:, 0] > 0.5).double()
+        >>> model = GPClassifier(dim=2).fitted(X, y, seed=0)
+        >>> bool(model.probability(torch.tensor([[0.9, 0.5]], dtype=torch.float64)) > 0.5)
+        True
+    """
+
+    name = "gp"
+    has_uncertainty = True
+
+    def __init__(
+        self,
+        dim: int,
+        max_inducing: int = 128,
+        kernel: str = "matern",
+        maxiter: int = 200,
+        warm_maxiter: int = 10,
+        _gp: _LatentGP | None = None,
+    ) -> None:
+        if int(dim) < 1:
+            raise InvalidInput(f"dim={dim!r} must be >= 1")
+        if int(max_inducing) < 1:
+            raise InvalidInput(f"max_inducing={max_inducing!r} must be >= 1")
+        if kernel not in ("matern", "rbf"):
+            raise InvalidInput(f"kernel={kernel!r} is not one of 'matern', 'rbf'")
+        gp = (
+            _gp
+            if _gp is not None
+            else _LatentGP(torch.full((1, int(dim)), 0.5, dtype=torch.float64), kernel)
+        )
+        super().__init__(model=gp, likelihood=BernoulliLikelihood(), num_outputs=1)
+        self.dim = int(dim)
+        self.max_inducing = int(max_inducing)
+        self.kernel = kernel
+        self.maxiter = int(maxiter)
+        self.warm_maxiter = int(warm_maxiter)
+        self._fitted = _gp is not None
+        self._n_at_selection = 0
+        #: Training inputs (``n x d``), for botorch's pathwise samplers.
+        self.train_inputs: tuple[Tensor, ...] = (torch.empty(0, self.dim, dtype=torch.float64),)
+        #: Iterations and wall time of the last fit (diagnostics).
+        self.fit_info: dict[str, Any] = {}
+        self.eval()
+        self._cache = _predictive_cache(gp)
+
+    @property
+    def is_fitted(self) -> bool:
+        """Whether the classifier has been fitted to data."""
+        return self._fitted
+
+    # -- fitting --------------------------------------------------------------------------------
+
+    def _inducing_for(self, X: Tensor) -> tuple[Tensor, int]:
+        """Inducing points for a fit on ``X``, and the data size they were selected at."""
+        n = X.shape[0]
+        if n <= self.max_inducing:
+            return X.clone(), n
+        Z_old = self.model.variational_strategy.inducing_points
+        if self._fitted and Z_old.shape[0] == self.max_inducing and n < 2 * self._n_at_selection:
+            return Z_old.clone(), self._n_at_selection
+        return X[farthest_point_subset(X, self.max_inducing)].clone(), n
+
+    def fitted(self, X: Tensor, y: Tensor, seed: int = 0) -> GPClassifier:
+        """Return a classifier fitted to ``X`` (``n x d``) and 0/1 ``y``, warm-started from self.
+
+        Raises:
+            InvalidInput: For wrong shapes or labels other than 0 and 1.
+            FloatingPointError: If the fit ends with a non-finite ELBO or parameters.
+        """
+        X, y = as_tensor(X), as_tensor(y).reshape(-1)
+        if X.ndim != 2 or X.shape[1] != self.dim or X.shape[0] != y.shape[0] or X.shape[0] == 0:
+            raise InvalidInput(
+                f"GP fit needs X of shape (n, {self.dim}) and y of shape (n,), "
+                f"got {tuple(X.shape)} and {tuple(y.shape)}"
+            )
+        bad = ~((y == 0) | (y == 1))
+        if bool(bad.any()):
+            raise InvalidInput(f"labels must be 0 or 1, got {float(y[bad][0])!r}")
+        del seed  # the fit is deterministic given the data and the warm start
+        start = time.perf_counter()
+        Z, n_sel = self._inducing_for(X)
+        gp = _LatentGP(Z, self.kernel)
+        prev = self.model
+        # Hyper-parameters carry over (the inducing-point buffers and q(u) change shape).
+        gp.mean_module.load_state_dict(prev.mean_module.state_dict())
+        gp.covar_module.load_state_dict(prev.covar_module.state_dict())
+        _project(prev, gp)
+        new = GPClassifier(
+            self.dim, self.max_inducing, self.kernel, self.maxiter, self.warm_maxiter, _gp=gp
+        )
+        new._n_at_selection = n_sel
+        new.train_inputs = (X,)
+        gp.train_inputs = (X,)
+        gp.train_targets = y
+        mll = VariationalELBO(new.likelihood, gp, num_data=X.shape[0])
+        mll.train()
+        maxiter = self.warm_maxiter if self._fitted else self.maxiter
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", OptimizationWarning)
+            params = {k: p for k, p in mll.named_parameters() if p.requires_grad}
+            closure = ForwardBackwardClosure(lambda: -_elbo(gp, X, y), params)
+            result = fit_gpytorch_mll_scipy(
+                mll, closure=closure, options={"maxiter": maxiter, "ftol": 1e-9}
+            )
+        mll.eval()
+        for w in caught:
+            log.debug("GP fit on %d throws: %s", X.shape[0], w.message)
+        if not math.isfinite(float(result.fval)) or not all(
+            bool(torch.isfinite(p).all()) for p in gp.parameters()
+        ):
+            raise FloatingPointError(f"GP fit on {X.shape[0]} throws ended with loss {result.fval}")
+        new.eval()
+        new._cache = _predictive_cache(gp)
+        new.fit_info = {
+            "n": int(X.shape[0]),
+            "inducing": int(Z.shape[0]),
+            "steps": int(result.step),
+            "loss": float(result.fval),
+            "seconds": time.perf_counter() - start,
+        }
+        return new
+
+    # -- prediction -----------------------------------------------------------------------------
+
+    def latent(self, X: Tensor) -> tuple[Tensor, Tensor]:
+        """Posterior mean and standard deviation of ``f`` at ``X`` (``batch x d``).
+
+        Uses factors cached at the end of the fit (``alpha = L^-T m`` and
+        ``B = L^-T (S - I) L^-1``), so a query costs two small matrix products and stays
+        differentiable in ``X``; it equals the gpytorch posterior that :meth:`posterior` returns.
+        """
+        X = as_tensor(X)
+        shape = X.shape[:-1]
+        flat = X.reshape(-1, X.shape[-1])
+        c = self._cache
+        K = _matern52(flat, c["Z"], c["lengthscale"], c["outputscale"])  # b x M
+        mean = c["constant"] + K @ c["alpha"]
+        var = c["outputscale"] + ((K @ c["B"]) * K).sum(-1)
+        std = var.clamp_min(1e-12).sqrt()
+        return mean.reshape(shape), std.reshape(shape)
+
+    def probability(self, X: Tensor) -> Tensor:
+        """``Phi(mu / sqrt(1 + sigma^2))`` at ``X`` (``batch x d``), differentiable."""
+        mu, sd = self.latent(X)
+        return _phi(mu / torch.sqrt(1.0 + sd * sd))
+
+    def interval(self, X: Tensor, level: float = 0.9) -> tuple[Tensor, Tensor]:
+        """Equal-tailed credible band of ``P(success) = Phi(f)`` at ``X`` (``batch x d``)."""
+        if not 0.0 < float(level) < 1.0:
+            raise InvalidInput(f"level={level!r} is outside (0, 1)")
+        z = float(torch.distributions.Normal(0.0, 1.0).icdf(torch.tensor(0.5 + level / 2)))
+        mu, sd = self.latent(X)
+        return _phi(mu - z * sd), _phi(mu + z * sd)
+
+    def __repr__(self) -> str:
+        n = self.train_inputs[0].shape[0]
+        return f"GPClassifier(dim={self.dim}, n={n}, fitted={self._fitted})"
+
+
+@torch.no_grad()
+def _project(prev: _LatentGP, new: _LatentGP) -> None:
+    """Set ``new``'s whitened ``q(u)`` to ``prev``'s posterior at ``new``'s inducing points.
+
+    Both must share hyper-parameters. With ``L L^T = K_ZZ``: ``m = L^-1 (mu - c)`` and
+    ``S = L^-1 Sigma L^-T``.
+    """
+    prev.eval()
+    new.eval()
+    strategy = new.variational_strategy
+    Z = strategy.inducing_points
+    q = prev(Z)
+    mu = q.mean
+    sigma = q.covariance_matrix
+    K = new.covar_module(Z).to_dense()
+    eye = torch.eye(Z.shape[0], dtype=Z.dtype)
+    L = torch.linalg.cholesky(K + strategy.jitter_val * eye)
+    c = new.mean_module(Z)
+    m_w = torch.linalg.solve_triangular(L, (mu - c).unsqueeze(-1), upper=False).squeeze(-1)
+    A = torch.linalg.solve_triangular(L, sigma, upper=False)
+    S_w = torch.linalg.solve_triangular(L, A.mT, upper=False)
+    S_w = 0.5 * (S_w + S_w.mT)
+    chol, info = torch.linalg.cholesky_ex(S_w + 1e-8 * eye)
+    if int(info) != 0:
+        # Numerically indefinite projection: fall back to a diagonal approximation.
+        chol = torch.diag(S_w.diagonal().clamp_min(1e-6).sqrt())
+    dist = strategy._variational_distribution
+    dist.variational_mean.copy_(m_w)
+    dist.chol_variational_covar.copy_(chol)
+
+
+_GH_X, _GH_W = (
+    torch.as_tensor(a, dtype=torch.float64) for a in np.polynomial.hermite.hermgauss(20)
+)
+
+
+def _matern52(X1: Tensor, X2: Tensor, lengthscale: Tensor, outputscale: Tensor) -> Tensor:
+    """Scaled ARD Matern-5/2 kernel matrix ``n1 x n2`` (gpytorch's ``MaternKernel(nu=2.5)``)."""
+    A = X1 / lengthscale
+    B = X2 / lengthscale
+    r2 = (A * A).sum(-1, keepdim=True) - 2.0 * A @ B.mT + (B * B).sum(-1).unsqueeze(-2)
+    r = r2.clamp_min(1e-30).sqrt()
+    s5r = math.sqrt(5.0) * r
+    return outputscale * (1.0 + s5r + (5.0 / 3.0) * r2.clamp_min(0.0)) * torch.exp(-s5r)
+
+
+def _rbf(X1: Tensor, X2: Tensor, lengthscale: Tensor, outputscale: Tensor) -> Tensor:
+    """Scaled ARD squared-exponential kernel matrix ``n1 x n2``."""
+    A = X1 / lengthscale
+    B = X2 / lengthscale
+    r2 = (A * A).sum(-1, keepdim=True) - 2.0 * A @ B.mT + (B * B).sum(-1).unsqueeze(-2)
+    return outputscale * torch.exp(-0.5 * r2.clamp_min(0.0))
+
+
+def _kernel_fn(gp: _LatentGP) -> Any:
+    return _matern52 if isinstance(gp.covar_module.base_kernel, MaternKernel) else _rbf
+
+
+def _elbo(gp: _LatentGP, X: Tensor, y: Tensor) -> Tensor:
+    """Per-throw ELBO plus log prior of the hyper-parameters (gpytorch's ``VariationalELBO``).
+
+    The same objective gpytorch's ``VariationalELBO`` computes for this model (whitened
+    ``q(u)``, 20-point Gauss-Hermite expectation of ``log Phi``, priors divided by ``n``),
+    written as a few dense products because gpytorch's lazy tensors cost milliseconds per call
+    at these sizes.
+    """
+    strategy = gp.variational_strategy
+    Z = strategy.inducing_points
+    M = Z.shape[0]
+    kern = _kernel_fn(gp)
+    ls = gp.covar_module.base_kernel.lengthscale
+    os_ = gp.covar_module.outputscale
+    eye = torch.eye(M, dtype=Z.dtype)
+    Kzz = kern(Z, Z, ls, os_) + strategy.jitter_val * eye
+    L = torch.linalg.cholesky(Kzz)
+    Kzx = kern(Z, X, ls, os_)
+    A = torch.linalg.solve_triangular(L, Kzx, upper=False)  # M x n
+    dist = strategy._variational_distribution
+    m = dist.variational_mean
+    Lq = dist.chol_variational_covar.tril()
+    mean = gp.mean_module.constant + A.mT @ m
+    SA = Lq.mT @ A
+    var = (os_ - (A * A).sum(0) + (SA * SA).sum(0)).clamp_min(1e-10)
+    sign = 2.0 * y - 1.0
+    f = mean.unsqueeze(-1) + math.sqrt(2.0) * var.sqrt().unsqueeze(-1) * _GH_X
+    loglik = (torch.special.log_ndtr(sign.unsqueeze(-1) * f) @ _GH_W).sum() / math.sqrt(math.pi)
+    kl = 0.5 * ((Lq * Lq).sum() + (m * m).sum() - M - torch.log(Lq.diagonal() ** 2).sum())
+    # Gamma(3, 6) on each lengthscale, Gamma(2, 0.5) on the output scale (up to constants).
+    log_prior = (2.0 * torch.log(ls) - 6.0 * ls).sum() + (torch.log(os_) - 0.5 * os_).sum()
+    return (loglik - kl + log_prior) / X.shape[0]
+
+
+@torch.no_grad()
+def _predictive_cache(gp: _LatentGP) -> dict[str, Any]:
+    """Factors of the fitted posterior for fast queries (see :meth:`GPClassifier.latent`)."""
+    strategy = gp.variational_strategy
+    Z = strategy.inducing_points
+    M = Z.shape[0]
+    ls = gp.covar_module.base_kernel.lengthscale.detach().clone()
+    os_ = gp.covar_module.outputscale.detach().clone()
+    kern = _kernel_fn(gp)
+    eye = torch.eye(M, dtype=Z.dtype)
+    L = torch.linalg.cholesky(kern(Z, Z, ls, os_) + strategy.jitter_val * eye)
+    dist = strategy._variational_distribution
+    m = dist.variational_mean.detach()
+    Lq = dist.chol_variational_covar.detach().tril()
+    alpha = torch.linalg.solve_triangular(L.mT, m.unsqueeze(-1), upper=True).squeeze(-1)
+    Linv = torch.linalg.solve_triangular(L, eye, upper=False)
+    B = Linv.mT @ (Lq @ Lq.mT - eye) @ Linv
+    return {
+        "Z": Z.detach().clone(),
+        "lengthscale": ls,
+        "outputscale": os_,
+        "constant": gp.mean_module.constant.detach().clone(),
+        "alpha": alpha,
+        "B": 0.5 * (B + B.mT),
+    }

@@ -42,10 +42,26 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _single_thread_torch() -> None:
+    """Run torch on one intra-op thread unless ``BOTHROW_TORCH_THREADS`` says otherwise.
+
+    bothrow's tensors are small (hundreds of points, a few dimensions): extra threads only add
+    synchronisation, and on a loaded machine OpenMP spin-waiting made fits 10x slower.
+    """
+    import os
+
+    threads = int(os.environ.get("BOTHROW_TORCH_THREADS", "1"))
+    if threads > 0:
+        import torch
+
+        torch.set_num_threads(threads)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the ``bothrow`` command line; returns the exit status."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    _single_thread_torch()
     logging.basicConfig(
         level=logging.WARNING - 10 * min(args.verbose, 2),
         format="%(asctime)s %(levelname)s %(name)s: %(message)s",

@@ -138,7 +138,7 @@ class Box:
         if not finite[row, col]:
             raise InvalidInput(f"{self.kind} {name}={v}{where} is not finite")
         raise InvalidInput(
-            f"{self.kind} {name}={v!r} {unit}{where} is outside its bounds "
+            f"{self.kind} {name}={float(v)!r} {unit}{where} is outside its bounds "
             f"[{self.lower[col]}, {self.upper[col]}] {unit}"
         )
 

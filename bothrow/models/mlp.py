@@ -110,6 +110,10 @@ class MLPModel(DeterministicModel, SuccessModel):
 
     def fitted(self, X: Tensor, y: Tensor, seed: int = 0) -> MLPModel:
         """Train a fresh network on ``X`` (``n x d``) and ``y`` (``n``); ``self`` is unchanged."""
+        with torch.enable_grad():
+            return self._train(X, y, seed)
+
+    def _train(self, X: Tensor, y: Tensor, seed: int) -> MLPModel:
         X, y = as_tensor(X), as_tensor(y).reshape(-1)
         if X.ndim != 2 or X.shape[1] != self.dim or X.shape[0] != y.shape[0] or X.shape[0] == 0:
             raise ValueError(f"MLP fit needs X of shape (n, {self.dim}) and y of shape (n,)")

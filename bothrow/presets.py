@@ -6,8 +6,14 @@ from typing import Any
 
 import numpy as np
 
+from bothrow.acquisition.bald import BALD
+from bothrow.acquisition.base import Acquisition
+from bothrow.acquisition.ei import ExpectedImprovement
 from bothrow.acquisition.greedy import EpsilonGreedy, Greedy
+from bothrow.acquisition.thompson import ThompsonSampling
+from bothrow.acquisition.ucb import UpperConfidenceBound
 from bothrow.controller import Controller, register_preset
+from bothrow.models.gp import GPClassifier
 from bothrow.models.mlp import MLPModel
 from bothrow.space import Space
 
@@ -34,3 +40,93 @@ def _paper(
         greedy=greedy,
         name="paper",
     )
+
+
+def _gp_controller(
+    name: str,
+    space: Space,
+    seed: int | np.random.Generator | None,
+    refit_every: int,
+    acquisition: Acquisition,
+    model_kwargs: dict[str, Any],
+) -> Controller:
+    greedy = Greedy(num_restarts=acquisition.num_restarts, raw_samples=acquisition.raw_samples)
+    return Controller(
+        space,
+        GPClassifier(space.dim, **model_kwargs),
+        acquisition,
+        refit_every=refit_every,
+        seed=seed,
+        greedy=greedy,
+        name=name,
+    )
+
+
+def _restarts(kwargs: dict[str, Any]) -> dict[str, Any]:
+    # 4 L-BFGS-B starts from the best of 128 random actions: as good as 8 of 256 for the greedy
+    # ESR on the projectile simulator, at half the cost.
+    out = {"num_restarts": 4, "raw_samples": 128}
+    out.update({k: kwargs.pop(k) for k in ("num_restarts", "raw_samples") if k in kwargs})
+    return out
+
+
+@register_preset("gp-greedy")
+def _gp_greedy(
+    space: Space, seed: int | np.random.Generator | None, refit_every: int, **kwargs: Any
+) -> Controller:
+    """GP classifier, always the action of highest mean success probability (no exploration)."""
+    acq = Greedy(**_restarts(kwargs))
+    return _gp_controller("gp-greedy", space, seed, refit_every, acq, kwargs)
+
+
+@register_preset("gp-ucb")
+def _gp_ucb(
+    space: Space,
+    seed: int | np.random.Generator | None,
+    refit_every: int,
+    kappa: float = 1.0,
+    **kwargs: Any,
+) -> Controller:
+    """GP classifier, UCB on the latent (``kappa`` posterior standard deviations)."""
+    acq = UpperConfidenceBound(kappa, **_restarts(kwargs))
+    return _gp_controller("gp-ucb", space, seed, refit_every, acq, kwargs)
+
+
+@register_preset("gp-ts")
+def _gp_ts(
+    space: Space, seed: int | np.random.Generator | None, refit_every: int, **kwargs: Any
+) -> Controller:
+    """GP classifier, Thompson sampling with pathwise posterior samples."""
+    acq = ThompsonSampling(**_restarts(kwargs))
+    return _gp_controller("gp-ts", space, seed, refit_every, acq, kwargs)
+
+
+@register_preset("gp-ei")
+def _gp_ei(
+    space: Space, seed: int | np.random.Generator | None, refit_every: int, **kwargs: Any
+) -> Controller:
+    """GP classifier, expected improvement on the success probability at the context."""
+    acq = ExpectedImprovement(**_restarts(kwargs))
+    return _gp_controller("gp-ei", space, seed, refit_every, acq, kwargs)
+
+
+@register_preset("gp-bald")
+def _gp_bald(
+    space: Space, seed: int | np.random.Generator | None, refit_every: int, **kwargs: Any
+) -> Controller:
+    """GP classifier, BALD information gain (pure exploration; greedy for :meth:`best`)."""
+    acq = BALD(**_restarts(kwargs))
+    return _gp_controller("gp-bald", space, seed, refit_every, acq, kwargs)
+
+
+@register_preset("gp")
+def _gp_best(
+    space: Space,
+    seed: int | np.random.Generator | None,
+    refit_every: int,
+    kappa: float = 1.0,
+    **kwargs: Any,
+) -> Controller:
+    """The recommended GP controller: the GP classifier with latent UCB, ``kappa = 1``."""
+    acq = UpperConfidenceBound(kappa, **_restarts(kwargs))
+    return _gp_controller("gp", space, seed, refit_every, acq, kwargs)

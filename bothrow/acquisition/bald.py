@@ -1,0 +1,79 @@
+r"""Bayesian active learning by disagreement for a probit GP (Houlsby et al. 2011).
+
+The mutual information between the outcome at ``x`` and the latent function,
+
+.. math::
+
+    I(x) = h\left(\Phi\left(\frac{\mu}{\sqrt{\sigma^2 + 1}}\right)\right)
+        - \frac{C}{\sqrt{\sigma^2 + C^2}} \exp\left(-\frac{\mu^2}{2 (\sigma^2 + C^2)}\right),
+    \qquad C = \sqrt{\pi \ln 2 / 2},
+
+in bits, with ``h`` the binary entropy: the first term is the predictive entropy, the second
+Houlsby's closed-form approximation of the expected entropy given ``f`` (``h(Phi(f))`` is
+approximated by ``exp(-f^2 / (pi ln 2))``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+from botorch.acquisition import AcquisitionFunction
+from botorch.utils.transforms import t_batch_mode_transform
+from torch import Tensor
+
+from bothrow.acquisition.base import Acquisition
+from bothrow.models.base import SuccessModel
+
+__all__ = ["BALD", "ProbitBALD", "bald_information"]
+
+_C = math.sqrt(math.pi * math.log(2.0) / 2.0)
+
+
+def _binary_entropy_bits(p: Tensor) -> Tensor:
+    p = p.clamp(1e-12, 1.0 - 1e-12)
+    return -(p * torch.log2(p) + (1.0 - p) * torch.log2(1.0 - p))
+
+
+def bald_information(mean: Tensor, std: Tensor) -> Tensor:
+    """Houlsby's closed-form BALD information (bits) for latent marginals ``N(mean, std^2)``."""
+    var = std * std
+    p = 0.5 * torch.erfc(-mean / torch.sqrt(2.0 * (1.0 + var)))
+    expected = _C / torch.sqrt(var + _C**2) * torch.exp(-mean * mean / (2.0 * (var + _C**2)))
+    return _binary_entropy_bits(p) - expected
+
+
+class ProbitBALD(AcquisitionFunction):
+    """BALD information at ``X`` (``b x 1 x d``), shape ``b``.
+
+    Args:
+        model: A fitted :class:`~bothrow.models.SuccessModel` with uncertainty.
+    """
+
+    def __init__(self, model: SuccessModel) -> None:
+        super().__init__(model=model)  # type: ignore[arg-type]
+
+    @t_batch_mode_transform(expected_q=1)
+    def forward(self, X: Tensor) -> Tensor:
+        """Evaluate the information at each of the ``b`` points."""
+        mean, std = self.model.latent(X.squeeze(-2))  # type: ignore[operator]
+        return bald_information(mean, std)
+
+
+class BALD(Acquisition):
+    """Throw where the outcome is most informative about the success map (pure exploration).
+
+    Args:
+        num_restarts: L-BFGS-B starts.
+        raw_samples: Random candidates screened for the starts.
+    """
+
+    name = "bald"
+
+    def __init__(self, num_restarts: int = 8, raw_samples: int = 256) -> None:
+        super().__init__(num_restarts, raw_samples)
+
+    def function(self, model: SuccessModel, rng: np.random.Generator) -> AcquisitionFunction:
+        """:class:`ProbitBALD` of ``model``."""
+        return ProbitBALD(model)

@@ -1,0 +1,61 @@
+"""Upper confidence bound on the latent function (GP-UCB, Srinivas et al. 2010)."""
+
+from __future__ import annotations
+
+import numpy as np
+from botorch.acquisition import AcquisitionFunction
+from botorch.utils.transforms import t_batch_mode_transform
+from torch import Tensor
+
+from bothrow.acquisition.base import Acquisition
+from bothrow.errors import InvalidInput
+from bothrow.models.base import SuccessModel
+
+__all__ = ["LatentUCB", "UpperConfidenceBound"]
+
+
+class LatentUCB(AcquisitionFunction):
+    """``mu(x) + kappa * sigma(x)`` of the latent function at ``X`` (``b x 1 x d``), shape ``b``.
+
+    The probit is monotone, so maximising the latent bound maximises the bound
+    ``Phi(mu + kappa sigma)`` of the success probability.
+
+    Args:
+        model: A fitted :class:`~bothrow.models.SuccessModel` with uncertainty.
+        kappa: Width of the bound in posterior standard deviations.
+    """
+
+    def __init__(self, model: SuccessModel, kappa: float) -> None:
+        super().__init__(model=model)  # type: ignore[arg-type]
+        self.kappa = float(kappa)
+
+    @t_batch_mode_transform(expected_q=1)
+    def forward(self, X: Tensor) -> Tensor:
+        """Evaluate the bound at each of the ``b`` points (queried flat: ``b x d``)."""
+        mean, std = self.model.latent(X.squeeze(-2))  # type: ignore[operator]
+        return mean + self.kappa * std
+
+
+class UpperConfidenceBound(Acquisition):
+    """Choose the action maximising the latent UCB at the context.
+
+    Args:
+        kappa: Exploration weight (>= 0); 1 beat 2 on the projectile simulator.
+        num_restarts: L-BFGS-B starts.
+        raw_samples: Random candidates screened for the starts.
+    """
+
+    name = "ucb"
+
+    def __init__(self, kappa: float = 1.0, num_restarts: int = 8, raw_samples: int = 256) -> None:
+        if not float(kappa) >= 0.0:
+            raise InvalidInput(f"kappa={kappa!r} must be >= 0")
+        super().__init__(num_restarts, raw_samples)
+        self.kappa = float(kappa)
+
+    def function(self, model: SuccessModel, rng: np.random.Generator) -> AcquisitionFunction:
+        """:class:`LatentUCB` of ``model``."""
+        return LatentUCB(model, self.kappa)
+
+    def __repr__(self) -> str:
+        return f"UpperConfidenceBound(kappa={self.kappa})"

@@ -2,5 +2,6 @@
 
 from sims.motion import ThrowMove
 from sims.projectile import ProjectileCell, ProjectileConfig
+from sims.rim import RimCell, RimConfig
 
-__all__ = ["ProjectileCell", "ProjectileConfig", "ThrowMove"]
+__all__ = ["ProjectileCell", "ProjectileConfig", "RimCell", "RimConfig", "ThrowMove"]

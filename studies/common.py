@@ -90,30 +90,28 @@ def run_all(
 
     ``workers=1`` without a scheduler runs in this process (handy for debugging and tests).
     """
+    start = time.perf_counter()
     if workers == 1 and not scheduler:
         out = []
         for i, task in enumerate(tasks):
             out.append(fn(**task))
-            _progress(progress, i + 1, len(tasks))
+            _progress(progress, i + 1, len(tasks), start)
         return out
     results: list[Any] = [None] * len(tasks)
     with make_executor(workers, scheduler) as pool:
         futures = {pool.submit(fn, **task): i for i, task in enumerate(tasks)}
         for done, fut in enumerate(as_completed(futures), start=1):
             results[futures[fut]] = fut.result()
-            _progress(progress, done, len(tasks))
+            _progress(progress, done, len(tasks), start)
     return results
 
 
-_start = time.perf_counter()
-
-
-def _progress(on: bool, done: int, total: int) -> None:
+def _progress(on: bool, done: int, total: int, start: float) -> None:
     if not on:
         return
     width = 30
     filled = int(width * done / total)
-    elapsed = time.perf_counter() - _start
+    elapsed = time.perf_counter() - start
     bar = "#" * filled + "-" * (width - filled)
     end = "\n" if done == total else "\r"
     print(f"  [{bar}] {done}/{total} runs, {elapsed:.0f} s", end=end, file=sys.stderr, flush=True)

@@ -1,0 +1,107 @@
+import numpy as np
+import pytest
+
+from bothrow import Controller, InvalidInput, Outcome
+from bothrow.errors import FitWarning
+from sims import ProjectileCell
+
+
+def _run(ctrl, cell, n):
+    for _ in range(n):
+        s = cell.next_object()
+        a = ctrl.act(s)
+        ctrl.observe(s, a, cell.throw(s, a))
+
+
+def test_random_before_first_fit_and_in_bounds():
+    ctrl = Controller.preset("paper", seed=0, refit_every=0)
+    acts = np.array([ctrl.act(0.0) for _ in range(50)])
+    ctrl.space.action.validate_batch(acts)
+    assert acts.std(axis=0).min() > 0.005  # uniform random, not a fixed default
+    with pytest.raises(InvalidInput, match="no fitted model"):
+        ctrl.success_probability(0.0, acts[0])
+
+
+def test_paper_preset_learns_on_projectile():
+    cell = ProjectileCell(seed=0)
+    ctrl = Controller.preset("paper", seed=0, refit_every=50)
+    _run(ctrl, cell, 200)
+    assert ctrl.refit_count == 4
+    S = np.linspace(-0.2, 0.2, 40)
+    A = ctrl.best_many(S)
+    ctrl.space.action.validate_batch(A)
+    assert cell.success_probability(S, A).mean() > 0.3  # random actions: ~0.19
+    p = ctrl.success_probability(S, A)
+    assert p.shape == (40,) and np.all((0 <= p) & (p <= 1))
+
+
+def test_determinism_by_seed():
+    def actions(seed):
+        cell = ProjectileCell(seed=1)
+        ctrl = Controller.preset("paper", seed=seed, refit_every=25)
+        _run(ctrl, cell, 60)
+        return ctrl.best(0.05), ctrl.act_many([0.0, 0.1])
+
+    a1, b1 = actions(5)
+    a2, b2 = actions(5)
+    np.testing.assert_array_equal(a1, a2)
+    np.testing.assert_array_equal(b1, b2)
+
+
+def test_unknown_outcomes_are_counted_not_trained_on():
+    ctrl = Controller.preset("paper", seed=0, refit_every=0)
+    ctrl.observe(0.0, [0.08, 0.07, 0.06], Outcome.UNKNOWN)
+    ctrl.observe(0.0, [0.08, 0.07, 0.06], 1)
+    assert ctrl.n_observations == 1 and ctrl.n_unknown == 1
+
+
+@pytest.mark.parametrize(
+    "context, action, outcome, needle",
+    [
+        (0.5, [0.08, 0.07, 0.06], 1, "s=0.5"),
+        (0.0, [0.08, 0.2, 0.06], 1, "y=0.2"),
+        (0.0, [0.08, 0.07, 0.06], 2, "not a label"),
+        (float("nan"), [0.08, 0.07, 0.06], 0, "not finite"),
+    ],
+    ids=["context", "action", "label", "nan"],
+)
+def test_observe_rejects_bad_input_and_records_nothing(context, action, outcome, needle):
+    ctrl = Controller.preset("paper", seed=0, refit_every=0)
+    with pytest.raises(InvalidInput, match=needle):
+        ctrl.observe(context, action, outcome)
+    assert ctrl.n_observations == 0
+
+
+def test_failed_refit_keeps_last_good_model():
+    cell = ProjectileCell(seed=0)
+    ctrl = Controller.preset("paper", seed=0, refit_every=0)
+    _run(ctrl, cell, 30)
+    assert ctrl.refit()
+    good = ctrl.model
+
+    def broken(X, y, seed):
+        raise FloatingPointError("loss is nan")
+
+    ctrl.fit_model = broken  # type: ignore[method-assign]
+    with pytest.warns(FitWarning, match="keeping the last good model"):
+        assert not ctrl.refit()
+    assert ctrl.model is good and ctrl.failed_refits == 1
+    a = ctrl.best(0.0)  # still decides
+    ctrl.space.action.validate(a)
+
+
+def test_unknown_preset_and_bad_refit_every():
+    with pytest.raises(InvalidInput, match="unknown preset 'nope'"):
+        Controller.preset("nope")
+    with pytest.raises(InvalidInput, match="refit_every"):
+        Controller.preset("paper", refit_every=-1)
+
+
+def test_mlp_has_no_interval():
+    cell = ProjectileCell(seed=0)
+    ctrl = Controller.preset("paper", seed=0, refit_every=20)
+    _run(ctrl, cell, 20)
+    with pytest.raises(NotImplementedError):
+        ctrl.success_interval(0.0, [0.08, 0.07, 0.06])
+    with pytest.raises(InvalidInput, match="level"):
+        ctrl.success_interval(0.0, [0.08, 0.07, 0.06], level=1.5)

@@ -37,11 +37,15 @@ def _binary_entropy_bits(p: Tensor) -> Tensor:
 
 
 def bald_information(mean: Tensor, std: Tensor) -> Tensor:
-    """Houlsby's closed-form BALD information (bits) for latent marginals ``N(mean, std^2)``."""
+    """Houlsby's closed-form BALD information (bits) for latent marginals ``N(mean, std^2)``.
+
+    The approximation can dip a hair below zero where ``std`` is small; mutual information
+    cannot, so it is clamped at zero.
+    """
     var = std * std
     p = 0.5 * torch.erfc(-mean / torch.sqrt(2.0 * (1.0 + var)))
     expected = _C / torch.sqrt(var + _C**2) * torch.exp(-mean * mean / (2.0 * (var + _C**2)))
-    return _binary_entropy_bits(p) - expected
+    return (_binary_entropy_bits(p) - expected).clamp_min(0.0)
 
 
 class ProbitBALD(AcquisitionFunction):

@@ -1,0 +1,201 @@
+"""``bothrow map``: uncertainty maps of a controller along the conveyor width.
+
+Examples::
+
+    bothrow map --cell sim:projectile --throws 100 --preset gp-ucb --out maps/
+    bothrow map --store throws.db --run 3 --out maps/      # a stored run, its preset and cell
+
+A stored run is replayed into a fresh controller of the run's preset (``Store.warm_start``) and
+fitted once; with ``--cell`` and ``--throws`` a quick run is made in memory first (the learning
+loop, refits synchronous so it is reproducible). For a simulated cell the true success
+probability is drawn beside the model's and the calibration numbers are written to
+``summary.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import inspect
+import logging
+from typing import Any
+
+__all__ = ["register", "truth_of"]
+
+log = logging.getLogger(__name__)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``map`` subcommand."""
+    p = sub.add_parser(
+        "map",
+        help="uncertainty maps of a controller along the conveyor width",
+        description=__doc__.split("\n\n")[0] if __doc__ else None,
+    )
+    src = p.add_argument_group("what to map")
+    src.add_argument("--store", default=None, help="throw log (SQLite) holding the run to map")
+    src.add_argument("--run", type=int, default=None, help="run id in --store (default: latest)")
+    src.add_argument(
+        "--cell",
+        default=None,
+        help="cell for a fresh run, and the truth for a simulator (sim:projectile, sim:rim); "
+        "with --store, the run's own cell by default",
+    )
+    src.add_argument("--throws", type=int, default=None, help="throws of a fresh run")
+    src.add_argument(
+        "--preset", default=None, help="controller preset (default: the run's, or gp-ucb)"
+    )
+    src.add_argument("--seed", type=int, default=0, help="seed of the fresh run and the maps")
+    src.add_argument("--refit-every", type=int, default=10, help="refit schedule of a fresh run")
+    out = p.add_argument_group("the maps")
+    out.add_argument("--out", default="maps", help="output folder (PNG, CSV, JSON)")
+    out.add_argument("--contexts", type=int, default=201, help="points of the context grid")
+    out.add_argument("--heat-contexts", type=int, default=51, help="context points of heat maps")
+    out.add_argument("--heat-actions", type=int, default=41, help="action points of heat maps")
+    out.add_argument("--level", type=float, default=0.9, help="credible band mass (0.9: 5-95%%)")
+    out.add_argument(
+        "--extend", type=float, default=0.1, help="Fig. 5 extrapolation beyond the belt, m"
+    )
+    out.add_argument("--no-truth", action="store_true", help="skip the simulator's truth")
+    out.add_argument(
+        "--truth-repeats", type=int, default=64, help="throws per point of a Monte Carlo truth"
+    )
+    out.add_argument(
+        "--no-heat-truth", action="store_true", help="truth on the greedy-action curve only"
+    )
+    p.set_defaults(func=_run, _parser=p)
+
+
+def truth_of(cell: Any, repeats: int = 64, seed: int = 0) -> tuple[Any, float] | None:
+    """The true success probability of a simulated cell, and the tolerance of its coverage.
+
+    An exact ``success_probability(S, A)`` (the projectile world) gets a tolerance of 0.01; a
+    Monte Carlo one (``success_probability(S, A, repeats, seed)``, the rim world) is called with
+    ``repeats`` and gets the largest standard error of a fraction of ``repeats`` throws,
+    ``0.5 / sqrt(repeats)``.
+
+    Args:
+        cell: A cell; None is returned for one without ``success_probability``.
+        repeats: Throws per point for a Monte Carlo truth.
+        seed: Seed of its draws.
+
+    Returns:
+        ``(truth, tolerance)`` or None.
+    """
+    fn = getattr(cell, "success_probability", None)
+    if fn is None:
+        return None
+    params = inspect.signature(fn).parameters
+    if "repeats" in params:
+
+        def truth(S: Any, A: Any) -> Any:
+            return fn(S, A, repeats=repeats, seed=seed)
+
+        return truth, 0.5 / float(repeats) ** 0.5
+    return fn, 0.01
+
+
+def _fresh(args: argparse.Namespace, preset: str) -> tuple[Any, Any, dict[str, Any]]:
+    from bothrow.cell.registry import open_cell
+    from bothrow.controller import Controller
+    from bothrow.errors import InvalidInput
+    from bothrow.loop import run
+    from bothrow.store import Store
+
+    if args.throws is None or args.throws < 1:
+        raise InvalidInput(f"a fresh run needs --throws N >= 1 (got {args.throws!r})")
+    cell = open_cell(args.cell, seed=args.seed)
+    space = getattr(cell, "space", None)
+    ctrl = Controller.preset(preset, seed=args.seed, space=space, refit_every=args.refit_every)
+    with Store(":memory:", space=ctrl.space) as store:
+        config = {"cell": args.cell, "preset": preset, "seed": args.seed}
+        run(cell, ctrl, store, args.throws, config=config, background=False, table=False)
+    if ctrl.n_observations:
+        ctrl.refit()  # the map shows the model of all the run's throws
+    meta = {"cell": args.cell, "preset": preset, "seed": args.seed, "throws": args.throws}
+    return cell, ctrl, meta
+
+
+def _stored(args: argparse.Namespace) -> tuple[Any, Any, dict[str, Any]]:
+    from bothrow.cell.registry import open_cell
+    from bothrow.controller import Controller
+    from bothrow.store import Store
+
+    with Store(args.store) as store:
+        info = store.run(args.run)
+        preset = args.preset or info.config.get("preset") or "gp-ucb"
+        seed = int(info.config.get("seed", args.seed) or 0)
+        ctrl = Controller.preset(preset, seed=seed, space=info.space, refit_every=0)
+        store.warm_start(ctrl, info.id)
+    spec = args.cell or info.config.get("cell")
+    cell = None
+    if spec and str(spec).startswith("sim:") and not args.no_truth:
+        cell = open_cell(str(spec), seed=seed)
+    meta = {"store": args.store, "run": info.id, "preset": preset, "cell": spec}
+    return cell, ctrl, meta
+
+
+def _run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from bothrow import maps
+    from bothrow.commands.learn import default_preset
+    from bothrow.errors import InvalidInput
+
+    if args.store:
+        cell, ctrl, meta = _stored(args)
+    elif args.cell:
+        cell, ctrl, meta = _fresh(args, args.preset or default_preset())
+    else:
+        args._parser.print_usage()
+        raise InvalidInput(
+            "give --store PATH (a stored run) or --cell SPEC --throws N (a fresh run)"
+        )
+    if not ctrl.model.is_fitted:
+        raise InvalidInput("the run has no known outcomes to fit a model on")
+    truth, tol = None, 0.01
+    if cell is not None and not args.no_truth:
+        found = truth_of(cell, args.truth_repeats, args.seed)
+        if found is not None:
+            truth, tol = found
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    m = maps.uncertainty_map(
+        ctrl,
+        n_contexts=args.contexts,
+        level=args.level,
+        truth=truth,
+        truth_tolerance=tol,
+        n_action=args.heat_actions,
+        n_heat_contexts=args.heat_contexts,
+        heat_truth=not args.no_heat_truth,
+        seed=args.seed,
+        meta=meta,
+    )
+    near = getattr(getattr(cell, "config", None), "bucket_near", None)
+    dist = None
+    if near is not None and ctrl.space.context.dim == 1:
+        dist = maps.distance_map(
+            ctrl, float(near), extend=args.extend, level=args.level, truth=truth, base=m
+        )
+    paths = maps.save_map(m, out, dist)
+    maps.plot_map(m, out / "map.png")
+    if m.heat:
+        maps.plot_heat(m, out / "heat.png")
+    if dist is not None:
+        maps.plot_distance(dist, out / "distance.png")
+    summary = m.summary()
+    line = (
+        f"{m.model}, {m.n_observations} throws: mean P(success) at the greedy action "
+        f"{summary['mean_probability']:.3f}"
+    )
+    if "calibration" in summary:
+        cal = summary["calibration"]["best_action"]
+        line += f", true {summary['mean_true_probability']:.3f}, MAE {cal['mae']:.3f}"
+        if cal["coverage"] is not None:
+            line += (
+                f", {maps.band_name(m.level)} band coverage {cal['coverage']:.2f} "
+                f"({cal['coverage_tol']:.2f} within {cal['tolerance']:.2f})"
+            )
+    print(line)
+    print(f"wrote {', '.join(sorted(p.name for p in paths.values()))} and PNGs to {out}")
+    return 0

@@ -1,0 +1,1042 @@
+"""Uncertainty maps along the conveyor width: where the controller is sure and where it is not.
+
+For a fitted :class:`~bothrow.controller.Controller` (any :class:`~bothrow.models.SuccessModel`),
+:func:`uncertainty_map` evaluates, on a fine grid of contexts across the belt:
+
+- the greedy action ``a*(s)`` (one batched optimisation, :meth:`Controller.best_many`);
+- the mean success probability at ``a*(s)`` and, for a model with posterior uncertainty (the GP),
+  its equal-tailed credible band (5-95% by default) and the latent standard deviation;
+- heat maps over the context and each action dimension, the other action dimensions held at
+  their greedy values, of the probability and of the band's width;
+- when a ``truth`` is given (a simulator's success probability), the true probability at the
+  same points and calibration numbers: mean absolute error and the band's coverage.
+
+:func:`distance_map` is the paper's Fig. 5: the probability at the greedy action against the
+distance from the bucket's near wall. :func:`save_map` writes a map as CSV + JSON, and
+:func:`plot_map`, :func:`plot_heat` and :func:`plot_distance` draw it (matplotlib, imported
+only when drawing).
+
+Example:
+    >>> import numpy as np
+    >>> from bothrow import Controller
+    >>> ctrl = Controller.preset("paper", seed=0)
+    >>> rng = np.random.default_rng(0)
+    >>> for _ in range(40):
+    ...     s = rng.uniform(-0.2, 0.2)
+    ...     a = ctrl.space.action.sample(rng)
+    ...     _ = ctrl.observe(s, a, int(a[1] > 0.07))
+    >>> m = uncertainty_map(ctrl, n_contexts=11, n_action=5, n_heat_contexts=3)
+    >>> m.probability.shape, m.has_uncertainty
+    ((11,), False)
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+import json
+import logging
+import math
+import os
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from bothrow.controller import Controller
+from bothrow.errors import InvalidInput
+
+__all__ = [
+    "DistanceMap",
+    "Evaluation",
+    "HeatMap",
+    "Truth",
+    "UncertaintyMap",
+    "band_name",
+    "calibration",
+    "distance_map",
+    "evaluate",
+    "plot_distance",
+    "plot_heat",
+    "plot_map",
+    "save_map",
+    "uncertainty_map",
+]
+
+log = logging.getLogger(__name__)
+
+#: A true success probability: ``truth(S, A)`` with contexts ``n x d_s`` and actions ``n x d_a``
+#: in SI units, returning ``n`` probabilities (e.g. a simulator's ``success_probability``).
+Truth = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+_CHUNK = 4096
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """A model's view of ``n`` joint points.
+
+    Attributes:
+        probability: Mean ``P(success)``, shape ``n``.
+        latent_mean: Posterior mean of the latent function, shape ``n``.
+        latent_std: Its standard deviation (zero without uncertainty), shape ``n``.
+        lower: Lower end of the credible band, shape ``n`` (None without uncertainty).
+        upper: Upper end of the band, shape ``n`` (None without uncertainty).
+    """
+
+    probability: np.ndarray
+    latent_mean: np.ndarray
+    latent_std: np.ndarray
+    lower: np.ndarray | None
+    upper: np.ndarray | None
+
+
+def evaluate(controller: Controller, S: Any, A: Any, level: float = 0.9) -> Evaluation:
+    """Evaluate the controller's model at contexts ``S`` and actions ``A`` (SI units).
+
+    Points are evaluated in chunks, with flat ``n x d`` inputs (botorch posteriors are much
+    slower on ``n x 1 x d``).
+
+    Args:
+        controller: A controller with a fitted model.
+        S: Contexts, shape ``n x d_s`` (or ``n`` for a 1-D context).
+        A: Actions, shape ``n x d_a``.
+        level: Mass inside the credible band, in (0, 1).
+
+    Returns:
+        The :class:`Evaluation` at the ``n`` points.
+
+    Raises:
+        InvalidInput: If the model is not fitted, ``level`` is outside (0, 1), or a point is
+            outside the spaces.
+    """
+    _check_level(level)
+    model = controller.model
+    if not model.is_fitted:
+        raise InvalidInput("the controller has no fitted model yet: observe some throws first")
+    X = torch.as_tensor(controller.space.joint_unit(S, A), dtype=torch.float64)
+    prob, mean, std, lo, hi = [], [], [], [], []
+    with torch.no_grad():
+        for start in range(0, X.shape[0], _CHUNK):
+            Xc = X[start : start + _CHUNK]
+            prob.append(model.probability(Xc).reshape(-1).numpy())
+            m, s = model.latent(Xc)
+            mean.append(m.reshape(-1).numpy())
+            std.append(s.reshape(-1).numpy())
+            if model.has_uncertainty:
+                low, high = model.interval(Xc, level)
+                lo.append(low.reshape(-1).numpy())
+                hi.append(high.reshape(-1).numpy())
+    cat = np.concatenate
+    return Evaluation(
+        cat(prob),
+        cat(mean),
+        cat(std),
+        cat(lo) if model.has_uncertainty else None,
+        cat(hi) if model.has_uncertainty else None,
+    )
+
+
+def _check_level(level: float) -> None:
+    if not (isinstance(level, (int, float)) and 0.0 < float(level) < 1.0):
+        raise InvalidInput(f"level={level!r} is outside (0, 1)")
+
+
+@dataclass
+class HeatMap:
+    """``P(success)`` over the context and one action dimension, the others at their best.
+
+    Attributes:
+        action: Name of the action dimension on the vertical axis.
+        unit: Its unit (SI).
+        contexts: Mapped context coordinate along the horizontal axis, shape ``m``.
+        values: Action values along the vertical axis, shape ``k``.
+        probability: Mean probability, shape ``k x m``.
+        latent_std: Latent standard deviation, shape ``k x m``.
+        lower: Lower band, shape ``k x m`` (None without uncertainty).
+        upper: Upper band, shape ``k x m`` (None without uncertainty).
+        true_probability: The truth at the same points, shape ``k x m`` (None without one).
+    """
+
+    action: str
+    unit: str
+    contexts: np.ndarray
+    values: np.ndarray
+    probability: np.ndarray
+    latent_std: np.ndarray
+    lower: np.ndarray | None = None
+    upper: np.ndarray | None = None
+    true_probability: np.ndarray | None = None
+
+    @property
+    def band_width(self) -> np.ndarray | None:
+        """``upper - lower``: the uncertainty of the probability (None without a band)."""
+        if self.lower is None or self.upper is None:
+            return None
+        return self.upper - self.lower
+
+
+@dataclass
+class UncertaintyMap:
+    """What a controller believes along the conveyor width (see :func:`uncertainty_map`).
+
+    Contexts and actions are in SI units. For a multi-dimensional context, the map runs along
+    ``context_name`` with the other context dimensions held at ``context_fixed``.
+
+    Attributes:
+        controller: The controller's name.
+        model: The model's name.
+        n_observations: Known outcomes the model was fitted on.
+        has_uncertainty: Whether the model has a credible band.
+        level: Mass inside the band (0.9: the 5-95% band).
+        context_name: Name of the mapped context dimension.
+        context_unit: Its unit.
+        contexts: Full context points of the grid, shape ``m x d_s``.
+        action_names: Action dimension names.
+        action_units: Action units.
+        best_actions: Greedy action at each context, shape ``m x d_a``.
+        probability: Mean ``P(success)`` at the greedy action, shape ``m``.
+        latent_mean: Latent posterior mean there, shape ``m``.
+        latent_std: Latent posterior standard deviation there, shape ``m``.
+        lower: Lower end of the band, shape ``m`` (None without uncertainty).
+        upper: Upper end of the band, shape ``m`` (None without uncertainty).
+        true_probability: The truth at the greedy action, shape ``m`` (None without one).
+        heat: Heat maps, one per action dimension.
+        observed_contexts: Contexts of the observed throws, shape ``n x d_s``.
+        observed_actions: Their actions, shape ``n x d_a``.
+        observed_outcomes: Their outcomes (1 success, 0 failure), shape ``n``.
+        context_axis: Index of the mapped context dimension.
+        truth_tolerance: Slack of the tolerant coverage (see :func:`calibration`).
+        meta: Free-form provenance (cell, seed, command, ...), saved with the map.
+    """
+
+    controller: str
+    model: str
+    n_observations: int
+    has_uncertainty: bool
+    level: float
+    context_name: str
+    context_unit: str
+    contexts: np.ndarray
+    action_names: tuple[str, ...]
+    action_units: tuple[str, ...]
+    best_actions: np.ndarray
+    probability: np.ndarray
+    latent_mean: np.ndarray
+    latent_std: np.ndarray
+    lower: np.ndarray | None
+    upper: np.ndarray | None
+    true_probability: np.ndarray | None
+    heat: list[HeatMap]
+    observed_contexts: np.ndarray
+    observed_actions: np.ndarray
+    observed_outcomes: np.ndarray
+    context_axis: int = 0
+    truth_tolerance: float = 0.01
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def s(self) -> np.ndarray:
+        """The mapped context coordinate of every grid point, shape ``m``."""
+        return self.contexts[:, self.context_axis]
+
+    @property
+    def context_columns(self) -> list[str]:
+        """Column names of the context points (the mapped one by its name)."""
+        d_s = self.contexts.shape[1]
+        if d_s == 1:
+            return [self.context_name]
+        return [self.context_name if i == self.context_axis else f"context_{i}" for i in range(d_s)]
+
+    def calibration(self) -> dict[str, Any]:
+        """Calibration against the truth; see :func:`calibration`.
+
+        Raises:
+            InvalidInput: If the map has no truth.
+        """
+        if self.true_probability is None:
+            raise InvalidInput("this map has no true probability: pass truth= to uncertainty_map")
+        out: dict[str, Any] = {
+            "level": self.level,
+            "best_action": calibration(
+                self.probability,
+                self.true_probability,
+                self.lower,
+                self.upper,
+                self.truth_tolerance,
+            ),
+        }
+        if self.heat and all(h.true_probability is not None for h in self.heat):
+
+            def flat(attr: str) -> np.ndarray | None:
+                parts = [getattr(h, attr) for h in self.heat]
+                return None if parts[0] is None else np.concatenate([v.ravel() for v in parts])
+
+            out["heat"] = calibration(
+                flat("probability"),  # type: ignore[arg-type]
+                flat("true_probability"),  # type: ignore[arg-type]
+                flat("lower"),
+                flat("upper"),
+                self.truth_tolerance,
+            )
+        return out
+
+    def summary(self) -> dict[str, Any]:
+        """Plain-data summary: names, sizes, the probability range and calibration if known."""
+        out: dict[str, Any] = {
+            "controller": self.controller,
+            "model": self.model,
+            "n_observations": self.n_observations,
+            "has_uncertainty": self.has_uncertainty,
+            "level": self.level,
+            "band": band_name(self.level) if self.has_uncertainty else None,
+            "context": {"name": self.context_name, "unit": self.context_unit},
+            "n_contexts": int(self.contexts.shape[0]),
+            "mean_probability": float(np.mean(self.probability)),
+            "min_probability": float(np.min(self.probability)),
+            "mean_latent_std": float(np.mean(self.latent_std)),
+            "max_latent_std": float(np.max(self.latent_std)),
+            "meta": self.meta,
+        }
+        if self.has_uncertainty and self.lower is not None and self.upper is not None:
+            out["mean_band_width"] = float(np.mean(self.upper - self.lower))
+        if self.true_probability is not None:
+            out["mean_true_probability"] = float(np.mean(self.true_probability))
+            out["calibration"] = self.calibration()
+        return out
+
+
+def calibration(
+    probability: np.ndarray,
+    truth: np.ndarray,
+    lower: np.ndarray | None = None,
+    upper: np.ndarray | None = None,
+    tolerance: float = 0.01,
+) -> dict[str, Any]:
+    """How well predicted probabilities match the true ones.
+
+    A probit band ``[Phi(mu - z sigma), Phi(mu + z sigma)]`` never contains a true
+    probability of exactly 0 or 1 (the projectile world is full of them), so coverage is also
+    reported with a tolerance: a point counts as covered when the truth lies within
+    ``tolerance`` of the band.
+
+    Args:
+        probability: Predicted mean probabilities, shape ``n``.
+        truth: True probabilities at the same points, shape ``n``.
+        lower: Lower ends of the credible band (None: no band).
+        upper: Upper ends of the credible band.
+        tolerance: Slack of ``coverage_tol`` (e.g. the truth's own Monte Carlo error).
+
+    Returns:
+        ``n``; ``mae`` (mean absolute error); ``max_abs_error``; ``bias`` (mean of predicted
+        minus true); and with a band, ``coverage`` (fraction of points whose true probability
+        lies inside the band), ``coverage_tol`` (within ``tolerance`` of it), ``tolerance``
+        and ``mean_band_width``. The coverages are None without a band.
+
+    Example:
+        >>> import numpy as np
+        >>> c = calibration(np.array([0.5, 0.9]), np.array([0.6, 0.9]),
+        ...                 np.array([0.4, 0.8]), np.array([0.55, 0.95]))
+        >>> round(c["mae"], 3), c["coverage"]
+        (0.05, 0.5)
+    """
+    p = np.asarray(probability, dtype=np.float64).ravel()
+    t = np.asarray(truth, dtype=np.float64).ravel()
+    if p.shape != t.shape or p.size == 0:
+        raise InvalidInput(f"probability {p.shape} and truth {t.shape} must be equal, non-empty")
+    err = p - t
+    out: dict[str, Any] = {
+        "n": int(p.size),
+        "mae": float(np.mean(np.abs(err))),
+        "max_abs_error": float(np.max(np.abs(err))),
+        "bias": float(np.mean(err)),
+        "coverage": None,
+        "coverage_tol": None,
+        "tolerance": float(tolerance),
+    }
+    if lower is not None and upper is not None:
+        lo = np.asarray(lower, dtype=np.float64).ravel()
+        hi = np.asarray(upper, dtype=np.float64).ravel()
+        out["coverage"] = float(np.mean((t >= lo) & (t <= hi)))
+        out["coverage_tol"] = float(np.mean((t >= lo - tolerance) & (t <= hi + tolerance)))
+        out["mean_band_width"] = float(np.mean(hi - lo))
+    return out
+
+
+def band_name(level: float) -> str:
+    """The band's percentiles as people write them: ``band_name(0.9) == "5-95%"``."""
+    lo = 100.0 * (1.0 - level) / 2.0
+    return f"{lo:g}-{100.0 - lo:g}%"
+
+
+def _context_grid(
+    controller: Controller, n: int, axis: int, fixed: Any, lower: float, upper: float
+) -> np.ndarray:
+    box = controller.space.context
+    if not 0 <= axis < box.dim:
+        raise InvalidInput(f"context_axis={axis!r} is not one of 0..{box.dim - 1}")
+    base = 0.5 * (box.lower_array + box.upper_array) if fixed is None else box.validate(fixed)
+    S = np.repeat(base[None, :], n, axis=0)
+    S[:, axis] = np.linspace(lower, upper, n)
+    return S
+
+
+def _best_actions(controller: Controller, S: np.ndarray, seed: int) -> np.ndarray:
+    # A shallow copy with its own generator: the map must not advance the controller's random
+    # state, or mapping a run half-way would change the rest of it.
+    view = copy.copy(controller)
+    view.rng = np.random.default_rng(seed)
+    return view.best_many(S)
+
+
+def uncertainty_map(
+    controller: Controller,
+    n_contexts: int = 201,
+    level: float = 0.9,
+    truth: Truth | None = None,
+    truth_tolerance: float = 0.01,
+    n_action: int = 41,
+    n_heat_contexts: int = 51,
+    heat_truth: bool = True,
+    context_axis: int = 0,
+    context_fixed: Any = None,
+    seed: int = 0,
+    meta: dict[str, Any] | None = None,
+) -> UncertaintyMap:
+    """Map a fitted controller along the context (the conveyor width).
+
+    Args:
+        controller: A controller with a fitted model (any :class:`SuccessModel`).
+        n_contexts: Points of the fine context grid (the greedy-action curves).
+        level: Mass inside the credible band (0.9: the 5-95% band).
+        truth: The true success probability, ``truth(S, A) -> n`` (SI units), for calibration.
+        truth_tolerance: Slack of the tolerant coverage (e.g. a Monte Carlo truth's error).
+        n_action: Points along each action dimension of the heat maps.
+        n_heat_contexts: Context points of the heat maps (a sub-grid of the fine grid, so the
+            greedy actions are shared); 0 skips the heat maps.
+        heat_truth: Evaluate the truth on the heat maps too (costly for a Monte Carlo truth).
+        context_axis: Which context dimension the map runs along.
+        context_fixed: Values of the other context dimensions (default: the box centre).
+        seed: Seed of the greedy optimiser's restarts (the controller's own generator is not
+            touched).
+        meta: Provenance saved with the map.
+
+    Returns:
+        The :class:`UncertaintyMap`.
+
+    Raises:
+        InvalidInput: If the model is not fitted or an argument is out of range.
+    """
+    _check_level(level)
+    if not controller.model.is_fitted:
+        raise InvalidInput("the controller has no fitted model yet: observe some throws first")
+    if int(n_contexts) < 2:
+        raise InvalidInput(f"n_contexts={n_contexts!r} must be at least 2")
+    if int(n_action) < 2 or int(n_heat_contexts) < 0 or int(n_heat_contexts) == 1:
+        raise InvalidInput(
+            f"n_action={n_action!r} must be >= 2 and n_heat_contexts={n_heat_contexts!r} 0 or >= 2"
+        )
+    space = controller.space
+    box = space.context
+    S = _context_grid(
+        controller,
+        int(n_contexts),
+        context_axis,
+        context_fixed,
+        box.lower[context_axis],
+        box.upper[context_axis],
+    )
+    A = _best_actions(controller, S, seed)
+    ev = evaluate(controller, S, A, level)
+    true_p = None if truth is None else _call_truth(truth, S, A)
+
+    heat: list[HeatMap] = []
+    if n_heat_contexts:
+        idx = np.unique(np.linspace(0, len(S) - 1, int(n_heat_contexts)).round().astype(int))
+        heat = [
+            _heat(
+                controller,
+                S[idx],
+                A[idx],
+                j,
+                int(n_action),
+                level,
+                truth if heat_truth else None,
+                context_axis,
+            )
+            for j in range(space.action.dim)
+        ]
+
+    X, y = controller.training_data()
+    Xn = X.numpy()
+    d_s = box.dim
+    return UncertaintyMap(
+        controller=controller.name,
+        model=controller.model.name,
+        n_observations=controller.n_observations,
+        has_uncertainty=bool(controller.model.has_uncertainty),
+        level=float(level),
+        context_name=box.names[context_axis],
+        context_unit=box.units[context_axis],
+        contexts=S,
+        action_names=space.action.names,
+        action_units=space.action.units,
+        best_actions=A,
+        probability=ev.probability,
+        latent_mean=ev.latent_mean,
+        latent_std=ev.latent_std,
+        lower=ev.lower,
+        upper=ev.upper,
+        true_probability=true_p,
+        heat=heat,
+        observed_contexts=box.from_unit(Xn[:, :d_s]).reshape(-1, d_s),
+        observed_actions=space.action.from_unit(Xn[:, d_s:]).reshape(-1, space.action.dim),
+        observed_outcomes=y.numpy().astype(np.float64),
+        context_axis=context_axis,
+        truth_tolerance=float(truth_tolerance),
+        meta=dict(meta or {}),
+    )
+
+
+def _call_truth(truth: Truth, S: np.ndarray, A: np.ndarray) -> np.ndarray:
+    # Simulators of a 1-D context take contexts of shape n; richer ones n x d_s.
+    arg = S[:, 0] if S.shape[1] == 1 else S
+    p = np.asarray(truth(arg, A), dtype=np.float64).reshape(-1)
+    if p.shape != (S.shape[0],):
+        raise InvalidInput(f"truth returned shape {p.shape}; expected ({S.shape[0]},)")
+    return p
+
+
+def _heat(
+    controller: Controller,
+    S: np.ndarray,
+    A: np.ndarray,
+    j: int,
+    k: int,
+    level: float,
+    truth: Truth | None,
+    axis: int,
+) -> HeatMap:
+    action = controller.space.action
+    values = np.linspace(action.lower[j], action.upper[j], k)
+    m = S.shape[0]
+    # Row-major k x m: row i is action value i across all contexts.
+    SS = np.tile(S, (k, 1))
+    AA = np.tile(A, (k, 1))
+    AA[:, j] = np.repeat(values, m)
+    ev = evaluate(controller, SS, AA, level)
+
+    def grid(v: np.ndarray | None) -> np.ndarray | None:
+        return None if v is None else v.reshape(k, m)
+
+    return HeatMap(
+        action=action.names[j],
+        unit=action.units[j],
+        contexts=S[:, axis],
+        values=values,
+        probability=ev.probability.reshape(k, m),
+        latent_std=ev.latent_std.reshape(k, m),
+        lower=grid(ev.lower),
+        upper=grid(ev.upper),
+        true_probability=None if truth is None else grid(_call_truth(truth, SS, AA)),
+    )
+
+
+# -- the paper's Fig. 5 ------------------------------------------------------------------------
+
+
+@dataclass
+class DistanceMap:
+    """``P(success)`` at the greedy action against the distance from the bucket (Fig. 5).
+
+    Attributes:
+        distance: Distance from the bucket's near wall, ``bucket_near - s``, m, shape ``m``.
+        contexts: The contexts, m, shape ``m``.
+        inside: Whether each context lies on the belt (inside the context box), shape ``m``.
+        best_actions: Greedy actions, shape ``m x d_a``.
+        probability: Mean probability, shape ``m``.
+        lower: Lower band (None without uncertainty).
+        upper: Upper band (None without uncertainty).
+        true_probability: The truth (None without one, and NaN off the belt).
+        level: Band mass.
+        bucket_near: Position of the bucket's near wall, m.
+        model: The model's name.
+        n_observations: Training set size.
+    """
+
+    distance: np.ndarray
+    contexts: np.ndarray
+    inside: np.ndarray
+    best_actions: np.ndarray
+    probability: np.ndarray
+    lower: np.ndarray | None
+    upper: np.ndarray | None
+    true_probability: np.ndarray | None
+    level: float
+    bucket_near: float
+    model: str
+    n_observations: int
+
+
+def distance_map(
+    controller: Controller,
+    bucket_near: float,
+    n: int = 201,
+    extend: float = 0.0,
+    level: float = 0.9,
+    truth: Truth | None = None,
+    seed: int = 0,
+    base: UncertaintyMap | None = None,
+) -> DistanceMap:
+    """The paper's Fig. 5: probability at the greedy action against the distance to the bucket.
+
+    The distance is ``bucket_near - s`` for a 1-D context ``s`` (the bucket on the ``+`` side).
+    With ``extend > 0`` the grid reaches ``extend`` metres beyond each end of the belt: the
+    model extrapolates there (the paper's figure shows the probability falling off outside the
+    range of possible throws); the truth is only evaluated on the belt.
+
+    Args:
+        controller: A controller with a fitted model and a 1-D context.
+        bucket_near: Lateral position of the bucket's near wall, m.
+        n: Grid points.
+        extend: Extrapolation beyond the context box on each side, m (>= 0).
+        level: Band mass.
+        truth: True success probability ``truth(S, A)`` (SI), evaluated on the belt.
+        seed: Seed of the optimiser's restarts.
+        base: A map of the same controller: its grid, greedy actions and truth are reused on
+            the belt (``n`` is then ignored there) and only the extension is optimised.
+
+    Raises:
+        InvalidInput: For a multi-dimensional context, an unfitted model or bad arguments.
+    """
+    _check_level(level)
+    space = controller.space
+    if space.context.dim != 1:
+        raise InvalidInput(f"distance_map needs a 1-D context; this space has {space.context.dim}")
+    if not controller.model.is_fitted:
+        raise InvalidInput("the controller has no fitted model yet: observe some throws first")
+    if not (math.isfinite(extend) and extend >= 0.0) or int(n) < 2:
+        raise InvalidInput(f"extend={extend!r} must be >= 0 and n={n!r} >= 2")
+    lo, hi = space.context.lower[0], space.context.upper[0]
+    model = controller.model
+    if base is None:
+        s = np.linspace(lo - extend, hi + extend, int(n))
+        todo = np.ones(s.shape, dtype=bool)
+    else:
+        if base.n_observations != controller.n_observations or base.model != model.name:
+            raise InvalidInput("base= must be a map of this controller in its current state")
+        step = float(base.s[1] - base.s[0])
+        k = int(math.ceil(extend / step - 1e-9)) if extend > 0 else 0
+        s = np.concatenate(
+            [lo - step * np.arange(k, 0, -1), base.s, hi + step * np.arange(1, k + 1)]
+        )
+        todo = np.ones(s.shape, dtype=bool)
+        todo[k : k + len(base.s)] = False
+    inside = (s >= lo) & (s <= hi)
+    A = np.empty((len(s), space.action.dim))
+    if base is not None:
+        A[~todo] = base.best_actions
+    if todo.any():
+        # Off the belt the contexts are outside the box, so the optimiser is called on the
+        # model directly (the context columns stay pinned at unit-cube values < 0 or > 1).
+        U = torch.as_tensor(space.context.to_unit(s[todo, None]), dtype=torch.float64)
+        rng = np.random.default_rng(seed)
+        A_u = controller.greedy.choose_many(model, U, space.action.dim, rng)
+        A[todo] = space.action.clip(space.action.from_unit(A_u.numpy()))
+    U_all = torch.as_tensor(space.context.to_unit(s[:, None]), dtype=torch.float64)
+    X = torch.cat([U_all, torch.as_tensor(space.action.to_unit(A), dtype=torch.float64)], dim=1)
+    with torch.no_grad():
+        p = model.probability(X).reshape(-1).numpy()
+        band = model.interval(X, level) if model.has_uncertainty else None
+    true_p = None
+    if truth is not None:
+        true_p = np.full(s.shape, np.nan)
+        if base is not None and base.true_probability is not None:
+            true_p[~todo] = base.true_probability
+        need = inside & np.isnan(true_p)
+        if need.any():
+            true_p[need] = _call_truth(truth, s[need, None], A[need])
+    return DistanceMap(
+        distance=bucket_near - s,
+        contexts=s,
+        inside=inside,
+        best_actions=A,
+        probability=p,
+        lower=None if band is None else band[0].reshape(-1).numpy(),
+        upper=None if band is None else band[1].reshape(-1).numpy(),
+        true_probability=true_p,
+        level=float(level),
+        bucket_near=float(bucket_near),
+        model=model.name,
+        n_observations=controller.n_observations,
+    )
+
+
+# -- output ------------------------------------------------------------------------------------
+
+
+def _display(unit: str) -> tuple[float, str]:
+    """Scale and unit for people: seconds are shown in milliseconds."""
+    return (1000.0, "ms") if unit == "s" else (1.0, unit)
+
+
+def _write_csv(path: Path, header: list[str], rows: Any) -> None:
+    with path.open("w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(header)
+        for row in rows:
+            writer.writerow(["" if v is None else f"{v:.6g}" for v in row])
+
+
+def save_map(
+    m: UncertaintyMap, directory: str | os.PathLike[str], distance: DistanceMap | None = None
+) -> dict[str, Path]:
+    """Write a map as data (CSV and JSON).
+
+    Files: ``map.csv`` (the greedy-action curves), ``heat.csv`` (long format),
+    ``observed.csv``, ``distance.csv`` (when given) and ``summary.json``.
+
+    Actions and contexts are written in SI units (seconds, metres).
+
+    Args:
+        m: The map.
+        directory: Output folder (created).
+        distance: The Fig. 5 map to save alongside.
+
+    Returns:
+        The written paths by name.
+    """
+    out = Path(directory)
+    out.mkdir(parents=True, exist_ok=True)
+    paths: dict[str, Path] = {}
+    none = [None] * len(m.s)
+    lower = none if m.lower is None else m.lower
+    upper = none if m.upper is None else m.upper
+    true_p = none if m.true_probability is None else m.true_probability
+    paths["map"] = out / "map.csv"
+    _write_csv(
+        paths["map"],
+        [
+            *m.context_columns,
+            *m.action_names,
+            "probability",
+            "lower",
+            "upper",
+            "latent_mean",
+            "latent_std",
+            "true_probability",
+        ],
+        (
+            [*m.contexts[i], *m.best_actions[i], m.probability[i], lower[i], upper[i]]
+            + [m.latent_mean[i], m.latent_std[i], true_p[i]]
+            for i in range(len(m.s))
+        ),
+    )
+    if m.heat:
+        paths["heat"] = out / "heat.csv"
+        rows = []
+        for h in m.heat:
+            k, n_c = h.probability.shape
+            for i in range(k):
+                for c in range(n_c):
+                    rows.append(
+                        [
+                            h.action,
+                            h.contexts[c],
+                            h.values[i],
+                            h.probability[i, c],
+                            None if h.lower is None else h.lower[i, c],
+                            None if h.upper is None else h.upper[i, c],
+                            h.latent_std[i, c],
+                            None if h.true_probability is None else h.true_probability[i, c],
+                        ]
+                    )
+        with paths["heat"].open("w", newline="") as fh:
+            writer = csv.writer(fh)
+            writer.writerow(
+                ["action", m.context_name, "value", "probability", "lower", "upper"]
+                + ["latent_std", "true_probability"]
+            )
+            for r in rows:
+                writer.writerow([r[0]] + ["" if v is None else f"{v:.6g}" for v in r[1:]])
+    paths["observed"] = out / "observed.csv"
+    _write_csv(
+        paths["observed"],
+        [*m.context_columns, *m.action_names, "outcome"],
+        (
+            [*m.observed_contexts[i], *m.observed_actions[i], m.observed_outcomes[i]]
+            for i in range(len(m.observed_outcomes))
+        ),
+    )
+    summary = m.summary()
+    if distance is not None:
+        paths["distance"] = out / "distance.csv"
+        dn: list[float | None] = [None] * len(distance.distance)
+        dlo = dn if distance.lower is None else list(distance.lower)
+        dhi = dn if distance.upper is None else list(distance.upper)
+        dtrue = dn
+        if distance.true_probability is not None:
+            dtrue = [float(v) if np.isfinite(v) else None for v in distance.true_probability]
+        _write_csv(
+            paths["distance"],
+            ["distance", "s", "on_belt", "probability", "lower", "upper", "true_probability"],
+            (
+                [
+                    distance.distance[i],
+                    distance.contexts[i],
+                    int(distance.inside[i]),
+                    distance.probability[i],
+                    dlo[i],
+                    dhi[i],
+                    dtrue[i],
+                ]
+                for i in range(len(distance.distance))
+            ),
+        )
+        summary["distance"] = {
+            "bucket_near": distance.bucket_near,
+            "min_distance": float(distance.distance.min()),
+            "max_distance": float(distance.distance.max()),
+            "mean_probability_on_belt": float(np.mean(distance.probability[distance.inside])),
+        }
+    paths["summary"] = out / "summary.json"
+    paths["summary"].write_text(json.dumps(summary, indent=2) + "\n")
+    return paths
+
+
+# -- figures -----------------------------------------------------------------------------------
+
+
+def _figure(width: float, height: float) -> Any:
+    # The object-oriented API without pyplot: no global backend or figure registry is touched.
+    from matplotlib.figure import Figure
+
+    return Figure(figsize=(width, height), dpi=110, layout="constrained")
+
+
+def _no_band_note(ax: Any, model: str) -> None:
+    # An empty handle puts the note in the legend, where it cannot cover the curves.
+    ax.plot([], [], " ", label=f"no credible band: {model!r} has no posterior uncertainty")
+
+
+def plot_map(
+    m: UncertaintyMap, path: str | os.PathLike[str] | None = None, title: str | None = None
+) -> Any:
+    """Draw the greedy-action curves against the context.
+
+    Panels: the probability with its band (and the truth), the latent standard deviation, and
+    the greedy action per dimension.
+
+    Args:
+        m: The map.
+        path: Where to save a PNG (None: only return the figure).
+        title: Figure title (default: model name and training set size).
+
+    Returns:
+        The matplotlib :class:`~matplotlib.figure.Figure`.
+    """
+    d_a = len(m.action_names)
+    fig = _figure(3.2 * max(d_a, 3), 6.2)
+    grid = fig.add_gridspec(2, max(d_a, 3))
+    cols = max(d_a, 3)
+    cs, cu = _display(m.context_unit)
+    s = m.s * cs
+    ax = fig.add_subplot(grid[0, : cols - 1])
+    if m.has_uncertainty and m.lower is not None and m.upper is not None:
+        ax.fill_between(
+            s, m.lower, m.upper, color="C0", alpha=0.25, lw=0, label=f"{band_name(m.level)} band"
+        )
+    ax.plot(s, m.probability, color="C0", lw=2, label="model P(success)")
+    if m.true_probability is not None:
+        ax.plot(s, m.true_probability, color="k", lw=1.2, ls="--", label="true P(success)")
+    if not m.has_uncertainty:
+        _no_band_note(ax, m.model)
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_xlabel(f"{m.context_name} [{cu}]")
+    ax.set_ylabel("P(success) at the greedy action")
+    ax.legend(loc="lower left", fontsize=8, ncol=2)
+    ax.grid(alpha=0.3)
+
+    ax = fig.add_subplot(grid[0, cols - 1])
+    ax.plot(s, m.latent_std, color="C3", lw=1.5)
+    ax.set_xlabel(f"{m.context_name} [{cu}]")
+    ax.set_ylabel("latent posterior std")
+    if not m.has_uncertainty:
+        ax.text(0.5, 0.75, "no uncertainty", transform=ax.transAxes, ha="center", color="0.3")
+    ax.grid(alpha=0.3)
+
+    ok = m.observed_outcomes > 0.5
+    so = m.observed_contexts[:, m.context_axis] * cs
+    for j, (name, unit) in enumerate(zip(m.action_names, m.action_units, strict=True)):
+        scale, shown = _display(unit)
+        ax = fig.add_subplot(grid[1, j])
+        ax.scatter(
+            so[ok],
+            m.observed_actions[ok, j] * scale,
+            s=6,
+            color="C2",
+            alpha=0.4,
+            label="observed successes",
+        )
+        ax.plot(s, m.best_actions[:, j] * scale, color="k", lw=1.5, label="greedy action")
+        ax.set_xlabel(f"{m.context_name} [{cu}]")
+        ax.set_ylabel(f"{name} [{shown}]")
+        ax.grid(alpha=0.3)
+        if j == 0:
+            ax.legend(fontsize=7, loc="best")
+    fig.suptitle(title or f"{m.model} after {m.n_observations} throws")
+    if path is not None:
+        fig.savefig(path)
+    return fig
+
+
+def plot_heat(
+    m: UncertaintyMap, path: str | os.PathLike[str] | None = None, title: str | None = None
+) -> Any:
+    """Draw the heat maps over the context and each action dimension.
+
+    Per action dimension: the probability, the band's width and the truth (when known), with
+    the observed throws overlaid.
+
+    Observed throws are drawn at their own context and action value (circles: successes,
+    crosses: failures); their other action dimensions are not those of the slice.
+
+    Args:
+        m: The map (with heat maps).
+        path: Where to save a PNG (None: only return the figure).
+        title: Figure title.
+
+    Returns:
+        The matplotlib :class:`~matplotlib.figure.Figure`.
+
+    Raises:
+        InvalidInput: If the map has no heat maps.
+    """
+    if not m.heat:
+        raise InvalidInput("this map has no heat maps (n_heat_contexts=0)")
+    truth = all(h.true_probability is not None for h in m.heat)
+    n_cols = 3 if truth else 2
+    fig = _figure(4.0 * n_cols, 3.0 * len(m.heat))
+    cs, cu = _display(m.context_unit)
+    so = m.observed_contexts[:, m.context_axis] * cs
+    ok = m.observed_outcomes > 0.5
+    width_max = max(
+        (float(np.max(h.band_width)) for h in m.heat if h.band_width is not None), default=1.0
+    )
+    for r, h in enumerate(m.heat):
+        scale, shown = _display(h.unit)
+        j = m.action_names.index(h.action)
+        extent = (
+            h.contexts[0] * cs,
+            h.contexts[-1] * cs,
+            h.values[0] * scale,
+            h.values[-1] * scale,
+        )
+        panels: list[tuple[str, np.ndarray | None, str, float]] = [
+            ("model P(success)", h.probability, "viridis", 1.0),
+            (f"{band_name(m.level)} band width", h.band_width, "magma", width_max),
+        ]
+        if truth:
+            panels.append(("true P(success)", h.true_probability, "viridis", 1.0))
+        for c, (label, data, cmap, vmax) in enumerate(panels):
+            ax = fig.add_subplot(len(m.heat), n_cols, r * n_cols + c + 1)
+            if data is None:
+                ax.text(
+                    0.5,
+                    0.5,
+                    f"no band:\n{m.model!r} has no uncertainty",
+                    transform=ax.transAxes,
+                    ha="center",
+                    va="center",
+                    color="0.3",
+                )
+            else:
+                im = ax.imshow(
+                    data,
+                    origin="lower",
+                    aspect="auto",
+                    extent=extent,
+                    cmap=cmap,
+                    vmin=0.0,
+                    vmax=vmax,
+                    interpolation="nearest",
+                )
+                fig.colorbar(im, ax=ax, shrink=0.85)
+            greedy = np.interp(h.contexts, m.s, m.best_actions[:, j])
+            ax.plot(h.contexts * cs, greedy * scale, color="w", lw=1, ls=":")
+            ax.scatter(
+                so[ok],
+                m.observed_actions[ok, j] * scale,
+                s=7,
+                facecolor="none",
+                edgecolor="w",
+                lw=0.6,
+            )
+            ax.scatter(
+                so[~ok], m.observed_actions[~ok, j] * scale, s=7, marker="x", color="r", lw=0.6
+            )
+            ax.set_xlim(extent[0], extent[1])
+            ax.set_ylim(extent[2], extent[3])
+            ax.set_title(f"{label}  ({h.action} slice)", fontsize=9)
+            ax.set_xlabel(f"{m.context_name} [{cu}]")
+            ax.set_ylabel(f"{h.action} [{shown}]")
+    fig.suptitle(
+        title
+        or f"{m.model} after {m.n_observations} throws: other action dims at their greedy values"
+        " (dotted: greedy action; o success, x failure)",
+        fontsize=10,
+    )
+    if path is not None:
+        fig.savefig(path)
+    return fig
+
+
+def plot_distance(
+    d: DistanceMap, path: str | os.PathLike[str] | None = None, title: str | None = None
+) -> Any:
+    """Draw the paper's Fig. 5: probability at the greedy action against the bucket distance.
+
+    The belt's extent is shaded when the map extrapolates beyond it.
+
+    Args:
+        d: The distance map.
+        path: Where to save a PNG (None: only return the figure).
+        title: Figure title.
+
+    Returns:
+        The matplotlib :class:`~matplotlib.figure.Figure`.
+    """
+    fig = _figure(6.4, 3.8)
+    ax = fig.add_subplot(1, 1, 1)
+    order = np.argsort(d.distance)
+    x = d.distance[order]
+    if d.lower is not None and d.upper is not None:
+        ax.fill_between(
+            x,
+            d.lower[order],
+            d.upper[order],
+            color="C0",
+            alpha=0.25,
+            lw=0,
+            label=f"{band_name(d.level)} band",
+        )
+    else:
+        _no_band_note(ax, d.model)
+    ax.plot(x, d.probability[order], color="C0", lw=2, label="model P(success)")
+    if d.true_probability is not None:
+        ax.plot(x, d.true_probability[order], color="k", ls="--", lw=1.2, label="true P(success)")
+    on = d.distance[d.inside]
+    if on.size and not d.inside.all():
+        ax.axvspan(on.min(), on.max(), color="0.9", zorder=0, label="on the belt")
+    ax.set_xlabel("distance from the bucket's near wall [m]")
+    ax.set_ylabel("P(success) at the greedy action")
+    ax.set_ylim(-0.02, 1.02)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="lower left")
+    ax.set_title(title or f"{d.model} after {d.n_observations} throws", fontsize=10)
+    if path is not None:
+        fig.savefig(path)
+    return fig

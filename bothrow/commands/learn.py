@@ -1,0 +1,225 @@
+"""``bothrow learn``: run the online learning loop on a cell, logging every throw.
+
+Examples::
+
+    bothrow learn --cell sim:rim --preset gp-ucb --store throws.db --throws 500
+    bothrow learn --store throws.db --resume          # continue the latest run after a crash
+    bothrow learn --cell emulator:127.0.0.1:5000 --camera tcp://127.0.0.1:5001 --store line.db
+
+``--throws N`` is the length of the *run*: a resumed run continues until it holds ``N`` throws.
+A resumed run keeps its configuration (cell, preset, seed, schedule) and its sequence numbers,
+and its controller is re-trained from the stored throws before the first decision.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import time
+from typing import Any
+
+__all__ = ["DEFAULT_PRESET", "default_preset", "register"]
+
+log = logging.getLogger(__name__)
+
+#: The preset ``learn`` uses when none is given, if it is registered (else ``"paper"``).
+DEFAULT_PRESET = "gp-ucb"
+
+
+def default_preset() -> str:
+    """:data:`DEFAULT_PRESET` when it is registered, else ``"paper"``."""
+    import bothrow.presets  # noqa: F401  (registers the built-in presets)
+    from bothrow.controller import PRESETS
+
+    return DEFAULT_PRESET if DEFAULT_PRESET in PRESETS else "paper"
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``learn`` subcommand."""
+    p = sub.add_parser(
+        "learn",
+        help="learn online on a cell, logging every throw",
+        description=__doc__.split("\n\n")[0] if __doc__ else None,
+    )
+    p.add_argument(
+        "--cell", default=None, help="sim:projectile (default), sim:rim, emulator:HOST:PORT, ..."
+    )
+    p.add_argument("--camera", default=None, help="camera source for a real or emulated cell")
+    p.add_argument("--preset", default=None, help="controller preset (default gp-ucb, or paper)")
+    p.add_argument("--store", default="throws.db", help="throw log (SQLite file)")
+    p.add_argument("--throws", type=int, default=None, help="length of the run (default: forever)")
+    p.add_argument("--resume", action="store_true", help="continue the store's latest run")
+    p.add_argument("--seed", type=int, default=0, help="seed of the cell and the controller")
+    p.add_argument("--refit-every", type=int, default=1, help="refit after K known outcomes")
+    p.add_argument(
+        "--refit",
+        choices=("background", "sync"),
+        default="background",
+        help="refit in the background (default) or wait for each refit (deterministic)",
+    )
+    p.add_argument("--no-table", action="store_true", help="never tabulate decisions")
+    p.add_argument("--table-size", type=int, default=101, help="contexts in a decision table")
+    p.add_argument(
+        "--pace", type=float, default=0.0, help="seconds between objects (0: as fast as possible)"
+    )
+    p.add_argument(
+        "--warm-start", type=int, default=None, metavar="RUN", help="first learn from stored RUN"
+    )
+    p.add_argument(
+        "--print-throws",
+        action="store_true",
+        help="print 'throw RUN SEQ OUTCOME' on stdout once each throw is committed",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress display")
+    p.set_defaults(func=_run)
+
+
+def _derived_seed(*parts: int) -> int:
+    import numpy as np
+
+    return int(np.random.SeedSequence([int(p) & 0xFFFFFFFF for p in parts]).generate_state(1)[0])
+
+
+def open_cell(spec: str, seed: int, camera: str | None = None) -> Any:
+    """Open a cell from its spec (a camera source is passed only when given)."""
+    from bothrow.cell.registry import open_cell as _open
+
+    options: dict[str, Any] = {}
+    if camera:
+        options["camera"] = camera
+    return _open(spec, seed=seed, **options)
+
+
+def _config(args: argparse.Namespace, preset: str) -> dict[str, Any]:
+    return {
+        "cell": args.cell or "sim:projectile",
+        "camera": args.camera,
+        "preset": preset,
+        "seed": args.seed,
+        "throws": args.throws,
+        "refit_every": args.refit_every,
+        "refit": args.refit,
+        "table": not args.no_table,
+        "table_size": args.table_size,
+        "pace": args.pace,
+        "warm_start": args.warm_start,
+    }
+
+
+class _Progress:
+    def __init__(self, total: int | None, print_throws: bool, quiet: bool) -> None:
+        self.total = total
+        self.print_throws = print_throws
+        self.quiet = quiet
+        self._last = 0.0
+
+    def __call__(self, stats: Any, rec: Any) -> None:
+        if self.print_throws:
+            print(f"throw {rec.run_id} {rec.seq} {rec.result.name}", flush=True)
+        now = time.monotonic()
+        if not self.quiet and (now - self._last >= 2.0 or stats.last_seq == self.total):
+            self._last = now
+            print(stats.line(self.total), file=sys.stderr, flush=True)
+
+
+def _run(args: argparse.Namespace) -> int:
+    import threading
+
+    from bothrow.controller import Controller
+    from bothrow.errors import InvalidInput, StoreError
+    from bothrow.loop import Paced, interrupt_after_throw, run
+    from bothrow.space import paper_space
+    from bothrow.store import Store
+
+    if args.throws is not None and args.throws < 0:
+        raise InvalidInput(f"--throws {args.throws} must be >= 0")
+    if args.resume:
+        store = Store(args.store)
+        try:
+            info = store.run(None)
+        except StoreError as exc:
+            store.close()
+            raise StoreError(f"nothing to resume: {exc}") from exc
+        config = dict(info.config)
+        if "preset" not in config or "cell" not in config:
+            store.close()
+            raise StoreError(f"run {info.id} was not started by 'bothrow learn': cannot resume")
+        if args.throws is not None:
+            config["throws"] = args.throws
+        run_id: int | None = info.id
+        first = info.last_seq + 1
+    else:
+        config = _config(args, args.preset or default_preset())
+        run_id, first, store = None, 1, None
+    total = config.get("throws")
+    seed = int(config.get("seed") or 0)
+    if total is not None and first - 1 >= int(total):
+        print(f"run {run_id} already holds {total} throws: nothing to do", file=sys.stderr)
+        if store is not None:
+            store.close()
+        return 0
+    cell = open_cell(
+        config["cell"], _derived_seed(seed, run_id or 0, first, 2), config.get("camera")
+    )
+    try:
+        cell_space = getattr(cell, "space", None) or paper_space()
+        if store is None:
+            store = Store(args.store, space=cell_space)
+        elif store.space is not None and store.space.describe() != cell_space.describe():
+            raise StoreError(
+                f"cell {config['cell']!r} works in another space than run {run_id}: "
+                f"{cell_space.describe()} != {store.space.describe()}"
+            )
+        ctrl = Controller.preset(
+            config["preset"],
+            seed=_derived_seed(seed, run_id or 0, first, 1),
+            space=cell_space,
+            refit_every=int(config.get("refit_every", 1)),
+        )
+        warm = config.get("warm_start")
+        if warm is not None:
+            store.warm_start(ctrl, int(warm), refit=False)
+        fed = store.warm_start(ctrl, run_id, refit=False) if run_id is not None else 0
+        if ctrl.n_observations:
+            ctrl.refit()
+        if run_id is not None:
+            print(
+                f"resumed run {run_id} at seq {first}: re-trained on {ctrl.n_observations} "
+                f"known throws ({fed} stored, {ctrl.n_unknown} unknown)",
+                file=sys.stderr,
+                flush=True,
+            )
+        else:
+            run_id = store.start_run(config, ctrl.space)
+            print(
+                f"run {run_id}: {config['preset']} on {config['cell']}, store {args.store}",
+                file=sys.stderr,
+                flush=True,
+            )
+        remaining = None if total is None else int(total) - (first - 1)
+        if config.get("pace"):
+            cell = Paced(cell, float(config["pace"]))
+        stop = threading.Event()
+        with interrupt_after_throw(stop):
+            stats = run(
+                cell,
+                ctrl,
+                store,
+                remaining,
+                run_id=run_id,
+                background=config.get("refit", "background") == "background",
+                table=bool(config.get("table", True)),
+                table_size=int(config.get("table_size", 101)),
+                seed=_derived_seed(seed, run_id, first, 3),
+                stop=stop,
+                progress=_Progress(total, args.print_throws, args.quiet),
+            )
+        print(stats.line(total) + f" [{stats.stopped}]", file=sys.stderr, flush=True)
+        return 130 if stats.stopped == "interrupted" else 0
+    finally:
+        close = getattr(cell, "close", None)
+        if callable(close):
+            close()
+        if store is not None:
+            store.close()

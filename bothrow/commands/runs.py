@@ -1,0 +1,152 @@
+"""``bothrow runs``: list the runs of a throw log with their figures; export and import CSV.
+
+Examples::
+
+    bothrow runs --store throws.db
+    bothrow runs --store throws.db --export 3 run3.csv
+    bothrow runs --store other.db --import run3.csv
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from datetime import datetime, timezone
+from typing import Any
+
+__all__ = ["register", "run_figures"]
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``runs`` subcommand."""
+    p = sub.add_parser(
+        "runs",
+        help="list stored runs with their figures; CSV export and import",
+        description="List the runs of a throw log with their figures; export and import CSV.",
+    )
+    p.add_argument("--store", default="throws.db", help="throw log (SQLite file)")
+    p.add_argument("--last", type=int, default=100, help="window of the recent success rate")
+    p.add_argument("--json", action="store_true", help="print the figures as JSON")
+    p.add_argument(
+        "--export", nargs=2, metavar=("RUN", "FILE"), help="write run RUN's throws to FILE (CSV)"
+    )
+    p.add_argument("--import", dest="import_", metavar="FILE", help="import FILE as a new run")
+    p.set_defaults(func=_run)
+
+
+def run_figures(store: Any, info: Any, last: int = 100) -> dict[str, Any]:
+    """Figures of one run: counts, success rates (all and last ``last``), timings.
+
+    Args:
+        store: An open :class:`~bothrow.store.Store`.
+        info: The run's :class:`~bothrow.store.RunInfo`.
+        last: Window of the recent success rate.
+    """
+    recs = store.throws(info.id)
+    known = [r.outcome for r in recs if r.outcome != -1]
+    recent = known[-last:]
+    decisions = [r.decision_s for r in recs if r.decision_s is not None]
+    refits = [r.refit_s for r in recs if r.refit_s is not None]
+
+    def q(values: list[float], p: float) -> float | None:
+        if not values:
+            return None
+        import numpy as np
+
+        return float(np.percentile(values, p))
+
+    return {
+        "run": info.id,
+        "started": datetime.fromtimestamp(info.started_at, tz=timezone.utc).isoformat(
+            timespec="seconds"
+        ),
+        "cell": info.config.get("cell", info.config.get("imported_from", "")),
+        "preset": info.config.get("preset", ""),
+        "throws": info.throws,
+        "successes": info.successes,
+        "misses": info.failures,
+        "unknown": info.unknown,
+        "last_seq": info.last_seq,
+        "success_rate": info.success_rate,
+        f"success_rate_last_{last}": (sum(recent) / len(recent)) if recent else math.nan,
+        "decision_ms_p50": None if not decisions else 1e3 * (q(decisions, 50) or 0.0),
+        "decision_ms_p99": None if not decisions else 1e3 * (q(decisions, 99) or 0.0),
+        "refit_s_max": max(refits) if refits else None,
+        "code_version": info.code_version,
+    }
+
+
+def _fmt(v: Any, pct: bool = False) -> str:
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "-"
+    if pct:
+        return f"{100 * v:.1f}%"
+    if isinstance(v, float):
+        return f"{v:.2f}"
+    return str(v)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from bothrow.errors import StoreError
+    from bothrow.store import Store
+
+    if not args.import_ and not Path(args.store).exists():
+        raise StoreError(f"no throw log at {args.store!r}")
+    with Store(args.store) as store:
+        if args.export:
+            run, path = args.export
+            if not run.isdigit():
+                from bothrow.errors import InvalidInput
+
+                raise InvalidInput(f"--export RUN must be a run id, got {run!r}")
+            n = store.export_csv(int(run), path)
+            print(f"wrote {n} throws of run {run} to {path}", file=sys.stderr)
+            return 0
+        if args.import_:
+            if store.space is None:
+                from bothrow.space import paper_space
+
+                store.close()
+                store = Store(args.store, space=paper_space())
+            run_id = store.import_csv(args.import_)
+            print(f"imported {args.import_} as run {run_id}", file=sys.stderr)
+            return 0
+        rows = [run_figures(store, info, args.last) for info in store.runs()]
+    if args.json:
+        print(json.dumps(rows, indent=2))
+        return 0
+    if not rows:
+        print("no runs")
+        return 0
+    last = f"last {args.last}"
+    head = ["run", "started (UTC)", "cell", "preset", "throws", "misses", "unknown"]
+    head += ["success", last, "decision p50/p99 ms"]
+    table = [head]
+    for r in rows:
+        dec = (
+            "-"
+            if r["decision_ms_p50"] is None
+            else f"{r['decision_ms_p50']:.2f}/{r['decision_ms_p99']:.2f}"
+        )
+        table.append(
+            [
+                str(r["run"]),
+                r["started"].replace("+00:00", ""),
+                str(r["cell"]),
+                str(r["preset"]),
+                str(r["throws"]),
+                str(r["misses"]),
+                str(r["unknown"]),
+                _fmt(r["success_rate"], pct=True),
+                _fmt(r[f"success_rate_last_{args.last}"], pct=True),
+                dec,
+            ]
+        )
+    widths = [max(len(row[i]) for row in table) for i in range(len(head))]
+    for row in table:
+        print("  ".join(c.ljust(w) for c, w in zip(row, widths, strict=True)).rstrip())
+    return 0

@@ -1,0 +1,518 @@
+"""The online learning loop: choose, throw, record, observe, refit, for as long as the line runs.
+
+For each object the loop takes its context from the cell, asks the controller for an action,
+throws, commits the throw to the :class:`~bothrow.store.Store` (one transaction, before the next
+decision) and feeds the outcome to the controller. Refits run in a background thread on a
+snapshot of the data and are installed between two throws, so a slow refit never delays a throw:
+each decision uses the newest model that was ready at that instant. After each refit the worker
+also tabulates the new model's decisions (:mod:`bothrow.table`) so that a decision is a lookup
+where the table is exact enough.
+
+An unknown outcome (the camera could not tell) is recorded and never trained on. A failed refit
+(non-PSD matrix, NaN loss) keeps the last good model, warns
+(:class:`~bothrow.errors.FitWarning`) and the loop goes on.
+
+Example:
+    >>> from bothrow import Controller
+    >>> from bothrow.store import Store
+    >>> from sims.projectile import ProjectileCell
+    >>> ctrl = Controller.preset("paper", seed=0, refit_every=0)
+    >>> with Store(":memory:", space=ctrl.space) as store:
+    ...     stats = run(ProjectileCell(seed=0), ctrl, store, throws=5)
+    >>> stats.throws
+    5
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import math
+import signal
+import threading
+import time
+import warnings
+from collections import deque
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+
+from bothrow.errors import FitWarning, InvalidInput
+from bothrow.models.base import SuccessModel
+from bothrow.store import Store, ThrowRecord
+from bothrow.table import DecisionTable, build_table, tabulated_acquisitions
+from bothrow.types import Outcome
+
+__all__ = ["LoopStats", "Paced", "Refitter", "interrupt_after_throw", "run"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class LoopStats:
+    """What the loop has done so far (updated after every recorded throw).
+
+    Args:
+        run_id: The run being extended.
+        first_seq: Sequence number of this session's first throw.
+        throws: Throws recorded in this session.
+        successes: Successes in this session.
+        misses: Failures in this session (objects that missed the bucket).
+        unknown: Unknown outcomes in this session.
+        refits: Models installed in this session.
+        failed_refits: Refits that failed (the last good model was kept).
+        last_refit_s: Duration of the last installed refit (fit and table), s.
+        model_n: Throws the current model was fitted on.
+        table: Summary of the current decision table, or None.
+        decision_s: Every decision time of this session, s.
+        stopped: Why the loop ended: ``"budget"``, ``"interrupted"``, ``"cell"`` (the cell
+            ran out of objects) or ``""`` while running.
+        window: Size of the running success-rate window.
+    """
+
+    run_id: int
+    first_seq: int
+    throws: int = 0
+    successes: int = 0
+    misses: int = 0
+    unknown: int = 0
+    refits: int = 0
+    failed_refits: int = 0
+    last_refit_s: float | None = None
+    model_n: int = 0
+    table: dict[str, Any] | None = None
+    decision_s: list[float] = field(default_factory=list)
+    stopped: str = ""
+    window: int = 50
+    _recent: deque[int] = field(default_factory=deque, repr=False)
+
+    @property
+    def last_seq(self) -> int:
+        """Sequence number of the last recorded throw (``first_seq - 1`` before any)."""
+        return self.first_seq + self.throws - 1
+
+    @property
+    def running_success_rate(self) -> float:
+        """Success rate over the last ``window`` known outcomes (NaN before any)."""
+        return sum(self._recent) / len(self._recent) if self._recent else math.nan
+
+    def _add(self, outcome: Outcome) -> None:
+        self.throws += 1
+        if not outcome.known:
+            self.unknown += 1
+            return
+        self.successes += int(outcome.succeeded)
+        self.misses += int(not outcome.succeeded)
+        self._recent.append(int(outcome.succeeded))
+        while len(self._recent) > self.window:
+            self._recent.popleft()
+
+    def line(self, total: int | None = None) -> str:
+        """A one-line progress report."""
+        of = f"/{total}" if total else ""
+        rate = self.running_success_rate
+        refit = "-" if self.last_refit_s is None else f"{self.last_refit_s:.2f} s"
+        return (
+            f"run {self.run_id} throw {self.last_seq}{of}: success (last {self.window}) "
+            f"{'-' if math.isnan(rate) else f'{100 * rate:.0f}%'}, misses {self.misses}, "
+            f"unknown {self.unknown}, refits {self.refits} (last {refit}, n={self.model_n})"
+        )
+
+
+@dataclass(frozen=True)
+class _Fit:
+    model: SuccessModel | None
+    table: DecisionTable | None
+    seconds: float
+    n: int
+    error: BaseException | None = None
+
+
+class Refitter:
+    """Refits a controller's model in a background thread and installs the result on request.
+
+    :meth:`request` asks for a refit on every known outcome so far; requests made while a fit
+    runs are merged into one that starts, with the newest data, as soon as it ends.
+    :meth:`poll`, called by the loop between throws, installs a finished model (and its
+    decision table) and starts the pending request. Nothing here ever blocks the caller,
+    except :meth:`wait`.
+
+    Args:
+        controller: The controller whose model is refitted.
+        seed: Seed for the fits and the tables' optimiser restarts.
+        table: Whether to tabulate decisions after each fit.
+        table_size: Grid contexts in a table.
+        tolerance: Interpolation tolerance of a table (see :func:`~bothrow.table.build_table`).
+        background: False fits synchronously inside :meth:`request` (deterministic; for tests
+            and studies).
+    """
+
+    def __init__(
+        self,
+        controller: Any,
+        seed: int | None = None,
+        table: bool = True,
+        table_size: int = 101,
+        tolerance: float = 0.01,
+        background: bool = True,
+    ) -> None:
+        self.controller = controller
+        self.rng = np.random.default_rng(seed)
+        self.table = bool(table)
+        self.table_size = int(table_size)
+        self.tolerance = float(tolerance)
+        self.background = bool(background)
+        self._thread: threading.Thread | None = None
+        self._results: list[_Fit] = []
+        self._pending = False
+        self._lock = threading.Lock()
+        self.installed: _Fit | None = None
+        self.fits = 0
+        self.failures = 0
+
+    @property
+    def busy(self) -> bool:
+        """Whether a fit is running."""
+        return self._thread is not None and self._thread.is_alive()
+
+    def request(self) -> None:
+        """Ask for a refit on all known outcomes so far (merged with one already waiting)."""
+        self._pending = True
+        if not self.background:
+            self._start()
+            self._thread = None
+            self.poll()
+            return
+        if not self.busy:
+            self.poll()
+
+    def _start(self) -> None:
+        self._pending = False
+        n = int(self.controller.n_observations)
+        if n == 0:
+            return
+        seed = int(self.rng.integers(2**31))
+        if self.background:
+            self._thread = threading.Thread(
+                target=self._work, args=(n, seed), name="bothrow-refit", daemon=True
+            )
+            self._thread.start()
+        else:
+            self._work(n, seed)
+
+    def _work(self, n: int, seed: int) -> None:
+        ctrl = self.controller
+        start = time.perf_counter()
+        try:
+            # The controller's lists only grow, so the first n rows are a consistent snapshot.
+            X, y = ctrl.training_data()
+            X, y = X[:n], y[:n]
+            model = ctrl.fit_model(X, y, seed)
+            if not model.is_fitted:
+                raise RuntimeError("the fit returned an unfitted model")
+        except Exception as exc:  # noqa: BLE001 - any numerical failure must not stop the cell
+            with self._lock:
+                self._results.append(_Fit(None, None, time.perf_counter() - start, n, exc))
+            return
+        seconds = time.perf_counter() - start
+        # The model goes in at once (decisions optimise directly); its table follows.
+        with self._lock:
+            self._results.append(_Fit(model, None, seconds, n))
+        if not self.table:
+            return
+        try:
+            table = build_table(
+                model,
+                tabulated_acquisitions(ctrl),
+                ctrl.space.context.dim,
+                ctrl.space.action.dim,
+                np.random.default_rng(seed),
+                size=self.table_size,
+                tolerance=self.tolerance,
+            )
+        except Exception as exc:  # noqa: BLE001 - decisions fall back to optimisation
+            log.warning("decision table failed (%r); optimising decisions directly", exc)
+            return
+        if table is not None:
+            with self._lock:
+                self._results.append(_Fit(model, table, seconds, n))
+
+    def poll(self) -> bool:
+        """Install a finished fit and start a pending request; returns whether one was installed.
+
+        A failed fit emits a :class:`~bothrow.errors.FitWarning` here (in the caller's thread)
+        and keeps the current model.
+        """
+        with self._lock:
+            results, self._results = self._results, []
+        installed = False
+        for fit in results:
+            if fit.table is not None:
+                if self.controller.model is fit.model:
+                    self.controller.attach_table(fit.table)
+                    self.installed = fit
+                continue
+            self.fits += 1
+            if fit.model is None:
+                self.failures += 1
+                self.controller.failed_refits += 1
+                warnings.warn(
+                    f"refit on {fit.n} throws failed ({fit.error!r}); keeping the last good model",
+                    FitWarning,
+                    stacklevel=2,
+                )
+            else:
+                self.controller.install(fit.model, fit.table, fit.seconds)
+                self.installed = fit
+                installed = True
+                log.debug("installed a model fitted on %d throws (%.2f s)", fit.n, fit.seconds)
+        if self._pending and not self.busy:
+            self._start()
+        return installed
+
+    def close(self) -> None:
+        """Drop a pending request and wait for the running fit to end (it is not installed).
+
+        Called when the loop ends, so that no fit outlives the loop.
+        """
+        self._pending = False
+        thread = self._thread
+        if thread is not None and thread.is_alive():
+            log.info("waiting for the refit in progress to end")
+            thread.join()
+        with self._lock:
+            self._results = []
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Wait for the running fit (and a pending one) to finish and install it.
+
+        Returns:
+            Whether everything finished within ``timeout`` seconds.
+        """
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while True:
+            thread = self._thread
+            if thread is not None:
+                left = None if deadline is None else max(deadline - time.monotonic(), 0.0)
+                thread.join(left)
+                if thread.is_alive():
+                    return False
+            self.poll()
+            if not self.busy and not self._pending and not self._results:
+                return True
+
+
+def _prediction(
+    model: SuccessModel, space: Any, context: np.ndarray, action: np.ndarray
+) -> tuple[float | None, float | None, float | None]:
+    if not model.is_fitted:
+        return None, None, None
+    X = torch.as_tensor(space.joint_unit(context[None, :], action[None, :]))
+    with torch.no_grad():
+        p = float(model.probability(X)[0])
+        if not model.has_uncertainty:
+            return p, None, None
+        try:
+            lo, hi = model.interval(X, 0.9)
+        except NotImplementedError:
+            return p, None, None
+    return p, float(lo[0]), float(hi[0])
+
+
+class Paced:
+    """A Cell whose objects arrive no faster than one per ``period`` seconds (a conveyor).
+
+    A simulator answers at once, so a loop on it would outrun every refit; pacing it at the
+    line's rate shows what the line would see. The wait happens in :meth:`next_object`, before
+    the decision, so it never counts as decision time.
+
+    Args:
+        cell: The cell to pace.
+        period: Seconds between arrivals (``>= 0``; 0 does not pace).
+    """
+
+    def __init__(self, cell: Any, period: float) -> None:
+        if not float(period) >= 0.0:
+            raise InvalidInput(f"pace period={period!r} s must be >= 0")
+        self.cell = cell
+        self.period = float(period)
+        self._next = time.monotonic()
+
+    def next_object(self) -> Any:
+        """Wait for the next arrival, then return the cell's next context."""
+        wait = self._next - time.monotonic()
+        if wait > 0:
+            time.sleep(wait)
+        self._next = max(self._next, time.monotonic() - self.period) + self.period
+        return self.cell.next_object()
+
+    def throw(self, context: Any, action: Any) -> Any:
+        """Throw on the wrapped cell."""
+        return self.cell.throw(context, action)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.cell, name)
+
+
+@contextlib.contextmanager
+def interrupt_after_throw(stop: threading.Event) -> Iterator[threading.Event]:
+    """Make Ctrl-C (SIGINT) set ``stop``, so the loop ends cleanly after the current throw.
+
+    A second Ctrl-C interrupts at once (the throw in flight is then not recorded). Outside the
+    main thread this does nothing.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield stop
+        return
+
+    def handler(signum: int, frame: Any) -> None:
+        if stop.is_set():
+            raise KeyboardInterrupt
+        log.warning("stopping after the current throw (Ctrl-C again to stop at once)")
+        stop.set()
+
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield stop
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _sync(stats: LoopStats, refitter: Refitter) -> None:
+    stats.refits = refitter.fits - refitter.failures
+    stats.failed_refits = refitter.failures
+    fit = refitter.installed
+    if fit is not None:
+        stats.last_refit_s = fit.seconds
+        stats.model_n = fit.n
+        stats.table = None if fit.table is None else fit.table.summary()
+
+
+def run(
+    cell: Any,
+    controller: Any,
+    store: Store,
+    throws: int | None = None,
+    *,
+    run_id: int | None = None,
+    config: dict[str, Any] | None = None,
+    background: bool = True,
+    table: bool = True,
+    table_size: int = 101,
+    tolerance: float = 0.01,
+    seed: int | None = None,
+    stop: threading.Event | None = None,
+    progress: Callable[[LoopStats, ThrowRecord], None] | None = None,
+    wait_at_end: bool = False,
+    window: int = 50,
+) -> LoopStats:
+    """Run the online learning loop on ``cell`` until the budget is spent or it is stopped.
+
+    Args:
+        cell: Any Cell (``next_object()``, ``throw(context, action)``).
+        controller: The :class:`~bothrow.controller.Controller`; its ``refit_every`` sets the
+            refit schedule (0: never refit).
+        store: The throw log; every throw is committed before the next decision.
+        throws: Number of throws to make in this call (None: until stopped).
+        run_id: Run to extend (resume); a new run is started by default.
+        config: Configuration recorded with a new run.
+        background: Refit in a background thread (False: synchronously, deterministic).
+        table: Tabulate decisions after each refit.
+        table_size: Grid contexts in a table.
+        tolerance: Interpolation tolerance of a table.
+        seed: Seed of the refits (drawn from the controller's generator by default).
+        stop: Set it to stop after the current throw (see :func:`interrupt_after_throw`).
+        progress: Called after each recorded throw with the stats and the record.
+        wait_at_end: Wait for the last refit to finish and install it before returning.
+        window: Size of the running success-rate window.
+
+    Returns:
+        The session's :class:`LoopStats`.
+
+    Raises:
+        InvalidInput: For a negative budget.
+        BothrowError: From the cell (a hardware error) or the store; every throw recorded
+            before it stays recorded.
+    """
+    if throws is not None and int(throws) < 0:
+        raise InvalidInput(f"throws={throws!r} must be >= 0")
+    if run_id is None:
+        run_id = store.start_run(config or {}, controller.space)
+    stop = stop or threading.Event()
+    if seed is None:
+        seed = int(controller.rng.integers(2**31))
+    refitter = Refitter(controller, seed, table, table_size, tolerance, background)
+    stats = LoopStats(run_id=int(run_id), first_seq=store.next_seq(run_id), window=window)
+    space = controller.space
+    model_name = getattr(controller.model, "name", "")
+    acq_name = getattr(controller.acquisition, "name", "")
+    since = 0
+    every = int(controller.refit_every)
+    if every and controller.n_observations and not controller.model.is_fitted:
+        refitter.request()
+    if controller.model.is_fitted:
+        stats.model_n = int(controller.n_observations)
+    try:
+        while throws is None or stats.throws < int(throws):
+            if stop.is_set():
+                stats.stopped = "interrupted"
+                break
+            refitter.poll()
+            _sync(stats, refitter)
+            try:
+                context = cell.next_object()
+            except StopIteration:
+                stats.stopped = "cell"
+                break
+            started = time.time()
+            t0 = time.perf_counter()
+            model = controller.model
+            action = controller.act(context)
+            decision_s = time.perf_counter() - t0
+            outcome = Outcome.from_label(cell.throw(context, action))
+            finished = time.time()
+            s = space.context.validate(context)
+            p, lo, hi = _prediction(model, space, s, action)
+            rec = ThrowRecord(
+                run_id=int(run_id),
+                seq=stats.first_seq + stats.throws,
+                started_at=started,
+                finished_at=finished,
+                context=tuple(float(v) for v in s),
+                action=tuple(float(v) for v in action),
+                outcome=outcome.code,
+                reason=outcome.reason,
+                details=dict(outcome.details),
+                model=model_name,
+                acquisition=acq_name,
+                p_success=p,
+                p_lower=lo,
+                p_upper=hi,
+                decision_s=decision_s,
+                refit_s=stats.last_refit_s if model.is_fitted else None,
+                model_n=stats.model_n if model.is_fitted else 0,
+            )
+            store.record(rec)
+            stats._add(outcome)
+            stats.decision_s.append(decision_s)
+            controller.observe(s, action, outcome, refit=False)
+            if outcome.known:
+                since += 1
+                if every and since >= every:
+                    since = 0
+                    refitter.request()
+                    _sync(stats, refitter)
+            if progress is not None:
+                progress(stats, rec)
+        else:
+            stats.stopped = "budget"
+    finally:
+        if wait_at_end and stats.stopped in ("budget", "cell"):
+            refitter.wait()
+        refitter.close()
+        _sync(stats, refitter)
+    log.info("loop ended (%s): %s", stats.stopped, stats.line())
+    return stats

@@ -1,0 +1,840 @@
+"""The durable throw log: every throw of every run, in one SQLite file.
+
+The log is an SQLite database in WAL mode with ``synchronous=FULL``: each throw is one
+transaction, committed before the next decision, so a process killed at any moment loses at most
+the throw that was in flight (never a recorded one) and leaves a consistent file. A throw killed
+between the throw and its commit is simply not recorded.
+
+Tables (schema version :data:`SCHEMA_VERSION`):
+
+``meta``
+    ``key``/``value`` pairs: ``application`` (``"bothrow"``), ``schema_version``, ``space``
+    (the store's context and action spaces as JSON, set by the first run).
+``runs``
+    ``id``, ``started_at`` (Unix time, s), ``code_version``, ``space`` (JSON), ``config`` (JSON:
+    cell, preset, seed, ...).
+``throws``
+    ``run_id``, ``seq`` (1, 2, ... within a run, no gaps), ``started_at`` and ``finished_at``
+    (Unix time, s: the context arrived; the outcome was known), ``context`` and ``action``
+    (JSON lists, SI units), ``outcome`` (1 success, 0 failure, -1 unknown), ``reason``,
+    ``details`` (JSON), ``model`` and ``acquisition`` (names), ``p_success`` and
+    ``p_lower``/``p_upper`` (the model's prediction for the action thrown and its 90% band, NULL
+    when unavailable), ``decision_s`` (context to action, s), ``refit_s`` (duration of the refit
+    that produced the deciding model, s) and ``model_n`` (the number of throws it was fitted on).
+
+A store holds runs of one :class:`~bothrow.space.Space`: opening it for another space, opening a
+file that is not a bothrow log, or importing a malformed CSV raises :class:`StoreError` (or
+:class:`~bothrow.errors.InvalidInput` for bad values) and changes nothing.
+
+Example:
+    >>> from bothrow.space import paper_space
+    >>> with Store(":memory:", space=paper_space()) as store:
+    ...     run = store.start_run({"cell": "sim:projectile"})
+    ...     store.record(ThrowRecord(run, 1, 0.0, 0.1, (0.1,), (0.08, 0.07, 0.06), 1))
+    ...     store.n_throws(run)
+    1
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+import math
+import os
+import sqlite3
+import time
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bothrow.errors import InvalidInput, StoreError
+from bothrow.space import Space
+from bothrow.types import Outcome
+
+__all__ = ["SCHEMA_VERSION", "RunInfo", "Store", "ThrowRecord", "csv_columns"]
+
+log = logging.getLogger(__name__)
+
+#: Version of the database layout; a store written by a newer layout is refused.
+SCHEMA_VERSION = 1
+
+_APPLICATION = "bothrow"
+
+_SCHEMA = """
+CREATE TABLE IF NOT EXISTS meta (
+    key TEXT PRIMARY KEY,
+    value TEXT NOT NULL
+);
+CREATE TABLE IF NOT EXISTS runs (
+    id INTEGER PRIMARY KEY AUTOINCREMENT,
+    started_at REAL NOT NULL,
+    code_version TEXT NOT NULL,
+    space TEXT NOT NULL,
+    config TEXT NOT NULL
+);
+CREATE TABLE IF NOT EXISTS throws (
+    run_id INTEGER NOT NULL REFERENCES runs(id),
+    seq INTEGER NOT NULL CHECK (seq >= 1),
+    started_at REAL NOT NULL,
+    finished_at REAL NOT NULL,
+    context TEXT NOT NULL,
+    action TEXT NOT NULL,
+    outcome INTEGER NOT NULL CHECK (outcome IN (-1, 0, 1)),
+    reason TEXT NOT NULL DEFAULT '',
+    details TEXT NOT NULL DEFAULT '{}',
+    model TEXT NOT NULL DEFAULT '',
+    acquisition TEXT NOT NULL DEFAULT '',
+    p_success REAL,
+    p_lower REAL,
+    p_upper REAL,
+    decision_s REAL,
+    refit_s REAL,
+    model_n INTEGER,
+    PRIMARY KEY (run_id, seq)
+);
+"""
+
+_THROW_FIELDS = (
+    "run_id",
+    "seq",
+    "started_at",
+    "finished_at",
+    "context",
+    "action",
+    "outcome",
+    "reason",
+    "details",
+    "model",
+    "acquisition",
+    "p_success",
+    "p_lower",
+    "p_upper",
+    "decision_s",
+    "refit_s",
+    "model_n",
+)
+
+
+@dataclass(frozen=True)
+class ThrowRecord:
+    """One stored throw (see the module docstring for the meaning of each field).
+
+    Args:
+        run_id: The run.
+        seq: Sequence number within the run, from 1.
+        started_at: Unix time the context arrived, s.
+        finished_at: Unix time the outcome was known, s.
+        context: The context, SI units.
+        action: The action thrown, SI units.
+        outcome: ``1`` success, ``0`` failure, ``-1`` unknown.
+        reason: The cell's reason for the outcome.
+        details: Anything else the cell reported (JSON-serialisable).
+        model: Name of the model that decided.
+        acquisition: Name of the acquisition that decided.
+        p_success: Predicted success probability of the action, or None.
+        p_lower: Lower end of the predicted 90% band, or None.
+        p_upper: Upper end of the predicted 90% band, or None.
+        decision_s: Time from context to action, s.
+        refit_s: Duration of the refit that produced the deciding model, s.
+        model_n: Number of known throws the deciding model was fitted on (0: no model yet).
+    """
+
+    run_id: int
+    seq: int
+    started_at: float
+    finished_at: float
+    context: tuple[float, ...]
+    action: tuple[float, ...]
+    outcome: int
+    reason: str = ""
+    details: dict[str, Any] = field(default_factory=dict)
+    model: str = ""
+    acquisition: str = ""
+    p_success: float | None = None
+    p_lower: float | None = None
+    p_upper: float | None = None
+    decision_s: float | None = None
+    refit_s: float | None = None
+    model_n: int | None = None
+
+    @property
+    def result(self) -> Outcome:
+        """The outcome as an :class:`~bothrow.types.Outcome`."""
+        return Outcome(self.outcome, self.reason, self.details)
+
+
+@dataclass(frozen=True)
+class RunInfo:
+    """A run and its figures.
+
+    Args:
+        id: Run id.
+        started_at: Unix time the run started, s.
+        code_version: bothrow version that started it.
+        space: Its context and action spaces.
+        config: Its configuration (cell, preset, seed, ...).
+        throws: Number of stored throws.
+        successes: Successful throws.
+        failures: Failed throws (misses).
+        unknown: Throws with an unknown outcome.
+        last_seq: Highest sequence number (0 for an empty run).
+        last_at: Unix time of the last throw, or None.
+    """
+
+    id: int
+    started_at: float
+    code_version: str
+    space: Space
+    config: dict[str, Any]
+    throws: int
+    successes: int
+    failures: int
+    unknown: int
+    last_seq: int
+    last_at: float | None
+
+    @property
+    def success_rate(self) -> float:
+        """Successes over known outcomes (NaN for a run without any)."""
+        known = self.successes + self.failures
+        return self.successes / known if known else math.nan
+
+
+def _code_version() -> str:
+    from bothrow import __version__
+
+    return __version__
+
+
+def _json_default(x: Any) -> Any:
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    raise TypeError(f"{type(x).__name__} is not JSON-serialisable")
+
+
+def _json_float(x: Any) -> float | None:
+    return None if x is None else float(x)
+
+
+def _space_json(space: Space) -> str:
+    return json.dumps(space.describe(), sort_keys=True)
+
+
+def _space_difference(a: Space, b: Space) -> str:
+    """A readable description of how two spaces differ ("" when equal)."""
+    parts: list[str] = []
+    for kind in ("context", "action"):
+        ba, bb = getattr(a, kind), getattr(b, kind)
+        if ba.describe() != bb.describe():
+            parts.append(
+                f"{kind} {list(zip(ba.names, ba.lower, ba.upper, strict=True))} != "
+                f"{list(zip(bb.names, bb.lower, bb.upper, strict=True))}"
+            )
+    return "; ".join(parts)
+
+
+def csv_columns(space: Space) -> list[str]:
+    """Header of a CSV export for ``space``: one column per context and action dimension."""
+    return (
+        ["seq", "started_at", "finished_at"]
+        + [f"context.{n}" for n in space.context.names]
+        + [f"action.{n}" for n in space.action.names]
+        + [
+            "outcome",
+            "reason",
+            "details",
+            "model",
+            "acquisition",
+            "p_success",
+            "p_lower",
+            "p_upper",
+            "decision_s",
+            "refit_s",
+            "model_n",
+        ]
+    )
+
+
+class Store:
+    """The throw log, an SQLite database (a file path, or ``":memory:"`` for tests).
+
+    Args:
+        path: Database file; created (with its folder) if missing.
+        space: The spaces the caller works in. A new store adopts it; an existing store with
+            another space is refused. None accepts the store's own space (read it from
+            :attr:`space`).
+        synchronous: SQLite ``synchronous`` level: ``"FULL"`` (default) survives power loss as
+            well as a killed process; ``"NORMAL"`` survives a killed process, and is faster.
+
+    Raises:
+        StoreError: If the file is not a bothrow log (corrupt, foreign, or a newer schema), or
+            holds another space.
+    """
+
+    def __init__(
+        self, path: str | os.PathLike[str], space: Space | None = None, synchronous: str = "FULL"
+    ) -> None:
+        if synchronous.upper() not in ("FULL", "NORMAL", "EXTRA"):
+            raise InvalidInput(f"synchronous={synchronous!r} is not FULL, NORMAL or EXTRA")
+        self.path = str(path)
+        if self.path != ":memory:":
+            p = Path(self.path)
+            if p.is_dir():
+                raise StoreError(f"store path {self.path!r} is a folder, not a database file")
+            p.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            self._db = sqlite3.connect(self.path, timeout=30.0, isolation_level=None)
+        except sqlite3.Error as exc:
+            raise StoreError(f"cannot open the throw log {self.path!r}: {exc}") from exc
+        try:
+            self._db.execute("PRAGMA foreign_keys = ON")
+            self._check_and_create()
+            self._db.execute("PRAGMA journal_mode = WAL")
+            self._db.execute(f"PRAGMA synchronous = {synchronous.upper()}")
+        except sqlite3.DatabaseError as exc:
+            self._db.close()
+            raise StoreError(
+                f"{self.path!r} is not a bothrow throw log (corrupt or not SQLite: {exc})"
+            ) from exc
+        except BaseException:
+            self._db.close()
+            raise
+        self._space = self._stored_space()
+        if space is not None:
+            if self._space is None:
+                self._space = space
+            elif _space_json(self._space) != _space_json(space):
+                diff = _space_difference(self._space, space)
+                self._db.close()
+                raise StoreError(f"the throw log {self.path!r} holds another space: {diff}")
+
+    # -- opening ------------------------------------------------------------------------------
+
+    def _check_and_create(self) -> None:
+        tables = {
+            r[0]
+            for r in self._db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")
+            if not r[0].startswith("sqlite_")
+        }
+        if not tables:
+            # One script, one transaction; OR IGNORE lets two processes create it at once.
+            self._db.executescript(
+                "BEGIN IMMEDIATE;"
+                + _SCHEMA
+                + "INSERT OR IGNORE INTO meta (key, value) VALUES ('application', '"
+                + _APPLICATION
+                + "');"
+                + "INSERT OR IGNORE INTO meta (key, value) VALUES ('schema_version', '"
+                + str(SCHEMA_VERSION)
+                + "');COMMIT;"
+            )
+            return
+        check = self._db.execute("PRAGMA quick_check").fetchone()[0]
+        if check != "ok":
+            raise StoreError(f"the throw log {self.path!r} is corrupt: {check}")
+        if "meta" not in tables:
+            raise StoreError(
+                f"{self.path!r} is an SQLite database but not a bothrow throw log "
+                f"(tables: {', '.join(sorted(tables))})"
+            )
+        meta = dict(self._db.execute("SELECT key, value FROM meta").fetchall())
+        if meta.get("application") != _APPLICATION:
+            raise StoreError(
+                f"{self.path!r} is not a bothrow throw log (application "
+                f"{meta.get('application')!r})"
+            )
+        version = meta.get("schema_version", "")
+        if not version.isdigit():
+            raise StoreError(f"{self.path!r} has an unreadable schema version {version!r}")
+        if int(version) > SCHEMA_VERSION:
+            raise StoreError(
+                f"{self.path!r} has schema version {version}, newer than this bothrow's "
+                f"{SCHEMA_VERSION}: upgrade bothrow"
+            )
+        missing = {"runs", "throws"} - tables
+        if missing:
+            raise StoreError(f"{self.path!r} lacks the tables {', '.join(sorted(missing))}")
+
+    def _stored_space(self) -> Space | None:
+        row = self._db.execute("SELECT value FROM meta WHERE key = 'space'").fetchone()
+        if row is None:
+            return None
+        try:
+            return Space.from_description(json.loads(row[0]))
+        except (ValueError, InvalidInput) as exc:
+            raise StoreError(f"{self.path!r} holds an unreadable space: {exc}") from exc
+
+    class _Tx:
+        def __init__(self, db: sqlite3.Connection) -> None:
+            self.db = db
+
+        def __enter__(self) -> sqlite3.Connection:
+            self.db.execute("BEGIN IMMEDIATE")
+            return self.db
+
+        def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> None:
+            if exc_type is None:
+                self.db.execute("COMMIT")
+            else:
+                self.db.execute("ROLLBACK")
+
+    def _transaction(self) -> Store._Tx:
+        if self._db.in_transaction:
+            raise StoreError("nested transaction on the throw log")
+        return Store._Tx(self._db)
+
+    @property
+    def space(self) -> Space | None:
+        """The store's spaces (None for a new store that was opened without one)."""
+        return self._space
+
+    def close(self) -> None:
+        """Close the database (idempotent)."""
+        try:
+            self._db.close()
+        except sqlite3.Error:  # pragma: no cover - closing a broken connection
+            pass
+
+    def __enter__(self) -> Store:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    def integrity_check(self) -> str:
+        """SQLite's ``PRAGMA integrity_check``: ``"ok"`` for an intact file."""
+        return str(self._db.execute("PRAGMA integrity_check").fetchone()[0])
+
+    # -- runs ---------------------------------------------------------------------------------
+
+    def start_run(self, config: dict[str, Any], space: Space | None = None) -> int:
+        """Start a new run and return its id.
+
+        Args:
+            config: The run's configuration (JSON-serialisable): cell, preset, seed, ...
+            space: The run's spaces; the store's own by default. A new store adopts it.
+
+        Raises:
+            StoreError: If ``space`` differs from the store's, or no space is known.
+            InvalidInput: If ``config`` is not JSON-serialisable.
+        """
+        space = space or self._space
+        if space is None:
+            raise StoreError("a new throw log needs a space: pass space= to Store or start_run")
+        if self._space is not None and _space_json(space) != _space_json(self._space):
+            raise StoreError(
+                f"run space differs from the throw log's: {_space_difference(self._space, space)}"
+            )
+        try:
+            config_json = json.dumps(config, sort_keys=True)
+        except (TypeError, ValueError) as exc:
+            raise InvalidInput(f"run config {config!r} is not JSON-serialisable: {exc}") from exc
+        with self._transaction() as db:
+            db.execute(
+                "INSERT OR IGNORE INTO meta (key, value) VALUES ('space', ?)", (_space_json(space),)
+            )
+            cur = db.execute(
+                "INSERT INTO runs (started_at, code_version, space, config) VALUES (?, ?, ?, ?)",
+                (time.time(), _code_version(), _space_json(space), config_json),
+            )
+        self._space = space
+        run_id = int(cur.lastrowid or 0)
+        log.info("started run %d in %s", run_id, self.path)
+        return run_id
+
+    def runs(self) -> list[RunInfo]:
+        """Every run with its figures, oldest first."""
+        rows = self._db.execute(
+            """
+            SELECT r.id, r.started_at, r.code_version, r.space, r.config,
+                   COUNT(t.seq), COALESCE(SUM(t.outcome = 1), 0), COALESCE(SUM(t.outcome = 0), 0),
+                   COALESCE(SUM(t.outcome = -1), 0), COALESCE(MAX(t.seq), 0), MAX(t.finished_at)
+            FROM runs r LEFT JOIN throws t ON t.run_id = r.id
+            GROUP BY r.id ORDER BY r.id
+            """
+        ).fetchall()
+        return [
+            RunInfo(
+                id=int(r[0]),
+                started_at=float(r[1]),
+                code_version=str(r[2]),
+                space=Space.from_description(json.loads(r[3])),
+                config=json.loads(r[4]),
+                throws=int(r[5]),
+                successes=int(r[6]),
+                failures=int(r[7]),
+                unknown=int(r[8]),
+                last_seq=int(r[9]),
+                last_at=None if r[10] is None else float(r[10]),
+            )
+            for r in rows
+        ]
+
+    def run(self, run_id: int | None = None) -> RunInfo:
+        """One run (the latest when ``run_id`` is None).
+
+        Raises:
+            StoreError: If there is no such run.
+        """
+        runs = self.runs()
+        if not runs:
+            raise StoreError(f"the throw log {self.path!r} holds no runs")
+        if run_id is None:
+            return runs[-1]
+        for r in runs:
+            if r.id == int(run_id):
+                return r
+        raise StoreError(
+            f"run {run_id!r} is not in {self.path!r} (runs: {', '.join(str(r.id) for r in runs)})"
+        )
+
+    # -- throws -------------------------------------------------------------------------------
+
+    def next_seq(self, run_id: int) -> int:
+        """The sequence number the run's next throw gets."""
+        return self._next_seq(self._db, run_id)
+
+    def n_throws(self, run_id: int) -> int:
+        """Number of stored throws of a run."""
+        row = self._db.execute(
+            "SELECT COUNT(*) FROM throws WHERE run_id = ?", (int(run_id),)
+        ).fetchone()
+        return int(row[0])
+
+    def _row(self, rec: ThrowRecord) -> tuple[Any, ...]:
+        space = self._space
+        if space is None:
+            raise StoreError("the throw log has no space yet: start a run first")
+        s = space.context.validate(np.asarray(rec.context, dtype=np.float64))
+        a = space.action.validate(np.asarray(rec.action, dtype=np.float64))
+        Outcome.from_label(int(rec.outcome))
+        if int(rec.seq) < 1:
+            raise InvalidInput(f"seq={rec.seq!r} must be >= 1")
+        for name in ("started_at", "finished_at"):
+            v = float(getattr(rec, name))
+            if not math.isfinite(v):
+                raise InvalidInput(f"{name}={v!r} is not finite")
+        try:
+            details = json.dumps(dict(rec.details), sort_keys=True, default=_json_default)
+        except (TypeError, ValueError) as exc:
+            raise InvalidInput(f"throw details {rec.details!r} are not JSON: {exc}") from exc
+        return (
+            int(rec.run_id),
+            int(rec.seq),
+            float(rec.started_at),
+            float(rec.finished_at),
+            json.dumps(s.tolist()),
+            json.dumps(a.tolist()),
+            int(rec.outcome),
+            str(rec.reason),
+            details,
+            str(rec.model),
+            str(rec.acquisition),
+            _json_float(rec.p_success),
+            _json_float(rec.p_lower),
+            _json_float(rec.p_upper),
+            _json_float(rec.decision_s),
+            _json_float(rec.refit_s),
+            None if rec.model_n is None else int(rec.model_n),
+        )
+
+    def record(self, rec: ThrowRecord) -> None:
+        """Commit one throw (its own transaction; durable when this returns).
+
+        Raises:
+            InvalidInput: If a value is invalid (outside the space, unknown outcome code, ...).
+            StoreError: If the run does not exist or the sequence number is already taken.
+        """
+        self.record_many([rec])
+
+    def record_many(self, records: Sequence[ThrowRecord]) -> None:
+        """Commit several throws in one transaction: all of them or, on any error, none."""
+        rows = [self._row(r) for r in records]
+        if not rows:
+            return
+        placeholders = ", ".join("?" * len(_THROW_FIELDS))
+        try:
+            with self._transaction() as db:
+                for run_id in {r[0] for r in rows}:
+                    seqs = [r[1] for r in rows if r[0] == run_id]
+                    expected = self._next_seq(db, run_id)
+                    if seqs != list(range(expected, expected + len(seqs))):
+                        raise StoreError(
+                            f"run {run_id}: throws {seqs[:3]}... do not continue the run's "
+                            f"sequence at {expected} (no gaps, no repeats)"
+                        )
+                db.executemany(
+                    f"INSERT INTO throws ({', '.join(_THROW_FIELDS)}) VALUES ({placeholders})", rows
+                )
+        except sqlite3.IntegrityError as exc:
+            raise StoreError(f"cannot record throws {[r[:2] for r in rows][:3]}: {exc}") from exc
+
+    @staticmethod
+    def _next_seq(db: sqlite3.Connection, run_id: int) -> int:
+        row = db.execute(
+            "SELECT COALESCE(MAX(seq), 0) FROM throws WHERE run_id = ?", (int(run_id),)
+        ).fetchone()
+        return int(row[0]) + 1
+
+    def throws(self, run_id: int) -> list[ThrowRecord]:
+        """Every stored throw of a run, in sequence order."""
+        return list(self.iter_throws(run_id))
+
+    def iter_throws(self, run_id: int) -> Iterator[ThrowRecord]:
+        """Iterate over a run's throws in sequence order."""
+        cur = self._db.execute(
+            f"SELECT {', '.join(_THROW_FIELDS)} FROM throws WHERE run_id = ? ORDER BY seq",
+            (int(run_id),),
+        )
+        for r in cur:
+            yield ThrowRecord(
+                run_id=int(r[0]),
+                seq=int(r[1]),
+                started_at=float(r[2]),
+                finished_at=float(r[3]),
+                context=tuple(json.loads(r[4])),
+                action=tuple(json.loads(r[5])),
+                outcome=int(r[6]),
+                reason=str(r[7]),
+                details=json.loads(r[8]),
+                model=str(r[9]),
+                acquisition=str(r[10]),
+                p_success=r[11],
+                p_lower=r[12],
+                p_upper=r[13],
+                decision_s=r[14],
+                refit_s=r[15],
+                model_n=r[16],
+            )
+
+    def arrays(self, run_id: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """A run's contexts (``n x d_s``), actions (``n x d_a``) and outcome codes (``n``)."""
+        recs = self.throws(run_id)
+        space = self._space
+        ds = space.context.dim if space else 1
+        da = space.action.dim if space else 3
+        S = np.asarray([r.context for r in recs], dtype=np.float64).reshape(-1, ds)
+        A = np.asarray([r.action for r in recs], dtype=np.float64).reshape(-1, da)
+        y = np.asarray([r.outcome for r in recs], dtype=np.int64)
+        return S, A, y
+
+    # -- warm starts --------------------------------------------------------------------------
+
+    def warm_start(self, controller: Any, run_id: int | None = None, refit: bool = True) -> int:
+        """Feed a stored run's throws to a controller and refit it once.
+
+        "Learn on the line from what we learnt yesterday": the controller continues from the
+        run's data (unknown outcomes are counted, not trained on).
+
+        Args:
+            controller: A :class:`~bothrow.controller.Controller` (in the store's space).
+            run_id: The run (the latest by default).
+            refit: Refit once at the end (synchronously).
+
+        Returns:
+            The number of throws fed.
+
+        Raises:
+            StoreError: If the controller works in another space, or there is no such run.
+        """
+        info = self.run(run_id)
+        if _space_json(info.space) != _space_json(controller.space):
+            raise StoreError(
+                f"run {info.id} was recorded in another space than the controller's: "
+                f"{_space_difference(info.space, controller.space)}"
+            )
+        n = 0
+        for rec in self.iter_throws(info.id):
+            controller.observe(rec.context, rec.action, rec.result, refit=False)
+            n += 1
+        if refit and controller.n_observations:
+            controller.refit()
+        log.info(
+            "warm-started %s from run %d: %d throws (%d known)",
+            controller.name,
+            info.id,
+            n,
+            controller.n_observations,
+        )
+        return n
+
+    # -- CSV ----------------------------------------------------------------------------------
+
+    def export_csv(self, run_id: int, path: str | os.PathLike[str]) -> int:
+        """Write a run's throws to a CSV file (see :func:`csv_columns`); returns the row count."""
+        info = self.run(run_id)
+        cols = csv_columns(info.space)
+        n = 0
+        with open(path, "w", newline="", encoding="utf-8") as fh:
+            w = csv.writer(fh)
+            w.writerow(cols)
+            for r in self.iter_throws(info.id):
+                w.writerow(
+                    [r.seq, repr(r.started_at), repr(r.finished_at)]
+                    + [repr(float(v)) for v in r.context]
+                    + [repr(float(v)) for v in r.action]
+                    + [
+                        Outcome.from_label(r.outcome).name,
+                        r.reason,
+                        json.dumps(r.details, sort_keys=True),
+                        r.model,
+                        r.acquisition,
+                    ]
+                    + [
+                        "" if v is None else repr(v)
+                        for v in (r.p_success, r.p_lower, r.p_upper, r.decision_s, r.refit_s)
+                    ]
+                    + ["" if r.model_n is None else r.model_n]
+                )
+                n += 1
+        return n
+
+    def import_csv(self, path: str | os.PathLike[str], config: dict[str, Any] | None = None) -> int:
+        """Import a CSV file (as written by :meth:`export_csv`) as a new run.
+
+        Every row is validated before anything is written; then all rows go in one
+        transaction with the new run. A malformed row is reported with its line number and
+        nothing already stored changes.
+
+        Args:
+            path: The CSV file.
+            config: The new run's configuration (``{"imported_from": path}`` is added).
+
+        Returns:
+            The new run's id.
+
+        Raises:
+            InvalidInput: For a malformed header or row, naming the line and the value.
+            StoreError: If the store has no space yet.
+        """
+        space = self._space
+        if space is None:
+            raise StoreError("import into a new throw log needs a space: pass space= to Store")
+        records = list(_read_csv(Path(path), space))
+        cfg = dict(config or {})
+        cfg["imported_from"] = str(path)
+        with self._transaction() as db:
+            cur = db.execute(
+                "INSERT INTO runs (started_at, code_version, space, config) VALUES (?, ?, ?, ?)",
+                (time.time(), _code_version(), _space_json(space), json.dumps(cfg, sort_keys=True)),
+            )
+            run_id = int(cur.lastrowid or 0)
+            rows = [self._row(_with_run(r, run_id)) for r in records]
+            placeholders = ", ".join("?" * len(_THROW_FIELDS))
+            db.executemany(
+                f"INSERT INTO throws ({', '.join(_THROW_FIELDS)}) VALUES ({placeholders})", rows
+            )
+        log.info("imported %d throws from %s as run %d", len(records), path, run_id)
+        return run_id
+
+
+def _with_run(rec: ThrowRecord, run_id: int) -> ThrowRecord:
+    from dataclasses import replace
+
+    return replace(rec, run_id=run_id)
+
+
+def _read_csv(path: Path, space: Space) -> Iterator[ThrowRecord]:
+    cols = csv_columns(space)
+    try:
+        fh = open(path, newline="", encoding="utf-8")
+    except OSError as exc:
+        raise InvalidInput(f"cannot read CSV {str(path)!r}: {exc}") from exc
+    with fh:
+        reader = csv.reader(fh)
+        try:
+            header = next(reader)
+        except StopIteration:
+            raise InvalidInput(f"{path}:1: empty file, expected the header {cols}") from None
+        except csv.Error as exc:
+            raise InvalidInput(f"{path}:1: {exc}") from exc
+        if header != cols:
+            raise InvalidInput(f"{path}:1: header {header} does not match this space's {cols}")
+        ds, da = space.context.dim, space.action.dim
+        last_seq = 0
+        while True:
+            try:
+                row = next(reader)
+            except StopIteration:
+                return
+            except csv.Error as exc:
+                raise InvalidInput(f"{path}:{reader.line_num}: {exc}") from exc
+            line = reader.line_num
+            if not row:
+                continue
+            if len(row) != len(cols):
+                raise InvalidInput(f"{path}:{line}: {len(row)} fields, expected {len(cols)}")
+            val = dict(zip(cols, row, strict=True))
+            try:
+                rec = _parse_row(val, ds, da, space)
+            except InvalidInput as exc:
+                raise InvalidInput(f"{path}:{line}: {exc}") from exc
+            if rec.seq <= last_seq:
+                raise InvalidInput(
+                    f"{path}:{line}: seq {rec.seq} does not follow {last_seq} (must increase)"
+                )
+            last_seq = rec.seq
+            yield rec
+
+
+def _number(name: str, text: str, optional: bool = False) -> float | None:
+    if optional and text == "":
+        return None
+    try:
+        v = float(text)
+    except ValueError:
+        raise InvalidInput(f"{name}={text!r} is not a number") from None
+    if not math.isfinite(v):
+        raise InvalidInput(f"{name}={text!r} is not finite")
+    return v
+
+
+def _parse_row(val: dict[str, str], ds: int, da: int, space: Space) -> ThrowRecord:
+    seq_text = val["seq"]
+    if not seq_text.isdigit() or int(seq_text) < 1:
+        raise InvalidInput(f"seq={seq_text!r} is not a positive integer")
+    s = [_number(f"context.{n}", val[f"context.{n}"]) for n in space.context.names]
+    a = [_number(f"action.{n}", val[f"action.{n}"]) for n in space.action.names]
+    space.context.validate(np.asarray(s, dtype=np.float64))
+    space.action.validate(np.asarray(a, dtype=np.float64))
+    label = val["outcome"].strip().upper()
+    if label not in ("SUCCESS", "FAILURE", "UNKNOWN", "1", "0", "-1"):
+        raise InvalidInput(
+            f"outcome={val['outcome']!r} is not SUCCESS, FAILURE or UNKNOWN (or 1, 0, -1)"
+        )
+    code = {"SUCCESS": 1, "FAILURE": 0, "UNKNOWN": -1}.get(label)
+    code = int(label) if code is None else code
+    try:
+        details = json.loads(val["details"]) if val["details"] else {}
+    except json.JSONDecodeError as exc:
+        raise InvalidInput(f"details={val['details']!r} is not JSON: {exc}") from exc
+    if not isinstance(details, dict):
+        raise InvalidInput(f"details={val['details']!r} is not a JSON object")
+    model_n = val["model_n"]
+    if model_n and not model_n.isdigit():
+        raise InvalidInput(f"model_n={model_n!r} is not a non-negative integer")
+    return ThrowRecord(
+        run_id=0,
+        seq=int(seq_text),
+        started_at=float(_number("started_at", val["started_at"]) or 0.0),
+        finished_at=float(_number("finished_at", val["finished_at"]) or 0.0),
+        context=tuple(float(v) for v in s if v is not None),
+        action=tuple(float(v) for v in a if v is not None),
+        outcome=code,
+        reason=val["reason"],
+        details=details,
+        model=val["model"],
+        acquisition=val["acquisition"],
+        p_success=_number("p_success", val["p_success"], optional=True),
+        p_lower=_number("p_lower", val["p_lower"], optional=True),
+        p_upper=_number("p_upper", val["p_upper"], optional=True),
+        decision_s=_number("decision_s", val["decision_s"], optional=True),
+        refit_s=_number("refit_s", val["refit_s"], optional=True),
+        model_n=int(model_n) if model_n else None,
+    )

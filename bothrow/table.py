@@ -1,0 +1,232 @@
+"""Tabulated decisions: a decision at line speed is a lookup, not an optimisation.
+
+After each refit the online loop builds a :class:`DecisionTable` for the new model: the greedy
+action ``a*(s)`` (and a deterministic acquisition's choice) on a fine uniform grid of contexts,
+linearly interpolated in between. The interpolation error is *measured*, not assumed: at the
+midpoint of every grid interval the action is also optimised directly, and the interval is used
+only when the interpolated action's value (``P(success)`` for the greedy choice, the
+acquisition's own value otherwise) is within ``tolerance`` of the directly optimised one. In an
+interval that fails, or for a context whose optimum jumps between two modes there, the decision
+falls back to direct optimisation, so the table never makes a decision worse than ``tolerance``
+at the points it was checked.
+
+Tables are built for one-dimensional contexts (the paper's cell); for a richer context
+:func:`build_table` returns None and decisions are optimised directly.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+
+from bothrow.acquisition.base import Acquisition
+from bothrow.acquisition.greedy import EpsilonGreedy
+from bothrow.errors import InvalidInput
+from bothrow.models.base import SuccessModel
+
+__all__ = ["DecisionTable", "TableEntry", "build_table", "tabulated_acquisitions"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class TableEntry:
+    """One acquisition's tabulated choices.
+
+    Args:
+        name: The acquisition's name.
+        actions: Chosen actions at the grid nodes, unit cube, shape ``n x d_a``.
+        ok: Whether each of the ``n - 1`` intervals passed the check, shape ``n - 1``.
+        error: Measured loss of value of the interpolated action at each interval's midpoint,
+            shape ``n - 1`` (negative where interpolation did better than direct optimisation).
+    """
+
+    name: str
+    actions: np.ndarray
+    ok: np.ndarray
+    error: np.ndarray
+
+    @property
+    def max_error(self) -> float:
+        """Largest measured loss over the intervals in use (0 when none are)."""
+        used = self.error[self.ok]
+        return float(max(used.max(), 0.0)) if used.size else 0.0
+
+    @property
+    def coverage(self) -> float:
+        """Fraction of the context range where the table is used."""
+        return float(self.ok.mean())
+
+
+class DecisionTable:
+    """Interpolated decisions of one model over a uniform grid of a 1-D context (unit cube).
+
+    Args:
+        model: The model the table was built for (decisions use it only for that model).
+        entries: Tabulated choices by acquisition identity (``id(acquisition)``).
+        acquisitions: The acquisition objects, by the same keys (kept alive).
+        action_dim: ``d_a``.
+        tolerance: The tolerance the intervals were checked against.
+        build_seconds: Time taken to build the table, s.
+    """
+
+    def __init__(
+        self,
+        model: SuccessModel,
+        entries: dict[int, TableEntry],
+        acquisitions: dict[int, Acquisition],
+        action_dim: int,
+        tolerance: float,
+        build_seconds: float,
+    ) -> None:
+        self.model = model
+        self.entries = entries
+        self._acquisitions = acquisitions
+        self.action_dim = int(action_dim)
+        self.tolerance = float(tolerance)
+        self.build_seconds = float(build_seconds)
+        first = next(iter(entries.values()))
+        self.size = int(first.actions.shape[0])
+
+    def lookup(self, acquisition: Acquisition, context_u: Any) -> np.ndarray | None:
+        """The tabulated choice of ``acquisition`` at a unit context, or None if not covered."""
+        entry = self.entries.get(id(acquisition))
+        if entry is None:
+            return None
+        x = float(np.asarray(context_u, dtype=np.float64).reshape(-1)[0]) * (self.size - 1)
+        i = min(max(int(x), 0), self.size - 2)
+        if not entry.ok[i]:
+            return None
+        f = min(max(x - i, 0.0), 1.0)
+        a = entry.actions
+        return a[i] + f * (a[i + 1] - a[i])
+
+    def choose(
+        self, acquisition: Acquisition, context_u: Any, rng: np.random.Generator
+    ) -> np.ndarray | None:
+        """The acquisition's choice at a unit context from the table (unit cube), or None.
+
+        An :class:`~bothrow.acquisition.greedy.EpsilonGreedy` whose inner acquisition is
+        tabulated explores from ``rng`` as usual and otherwise looks the inner choice up (or
+        optimises it directly where the table does not cover the context), so the exploration
+        rate is unchanged.
+        """
+        if id(acquisition) in self.entries:
+            return self.lookup(acquisition, context_u)
+        if isinstance(acquisition, EpsilonGreedy) and id(acquisition.inner) in self.entries:
+            if rng.random() < acquisition.epsilon:
+                return rng.random(self.action_dim)
+            a = self.lookup(acquisition.inner, context_u)
+            if a is None:
+                u = torch.as_tensor(np.asarray(context_u, dtype=np.float64).reshape(-1))
+                a = acquisition.inner.choose(self.model, u, self.action_dim, rng).numpy()
+            return a
+        return None
+
+    def summary(self) -> dict[str, Any]:
+        """Plain-data description: size, build time and per-acquisition error and coverage."""
+        return {
+            "size": self.size,
+            "tolerance": self.tolerance,
+            "build_seconds": self.build_seconds,
+            "entries": {
+                e.name: {"max_error": e.max_error, "coverage": e.coverage}
+                for e in self.entries.values()
+            },
+        }
+
+    def __repr__(self) -> str:
+        parts = ", ".join(
+            f"{e.name}: {100 * e.coverage:.0f}% <= {e.max_error:.2g}" for e in self.entries.values()
+        )
+        return f"DecisionTable({self.size} contexts; {parts})"
+
+
+def tabulated_acquisitions(controller: Any) -> list[Acquisition]:
+    """The acquisitions a controller's table holds.
+
+    Its greedy choice, and its deterministic acquisition (or the deterministic inner choice of an
+    epsilon-greedy one).
+    """
+    out: list[Acquisition] = [controller.greedy]
+    acq = controller.acquisition
+    if isinstance(acq, EpsilonGreedy):
+        acq = acq.inner
+    if acq.deterministic and all(acq is not a for a in out):
+        out.append(acq)
+    return out
+
+
+def _values(
+    acquisition: Acquisition, model: SuccessModel, X: torch.Tensor, rng: np.random.Generator
+) -> np.ndarray:
+    fn = acquisition.function(model, rng)
+    with torch.no_grad():
+        return fn(X[:, None, :]).reshape(-1).numpy()
+
+
+def build_table(
+    model: SuccessModel,
+    acquisitions: Sequence[Acquisition],
+    context_dim: int,
+    action_dim: int,
+    rng: np.random.Generator,
+    size: int = 201,
+    tolerance: float = 0.01,
+) -> DecisionTable | None:
+    """Tabulate ``acquisitions``' choices for ``model`` and measure the interpolation error.
+
+    Args:
+        model: A fitted model.
+        acquisitions: Deterministic acquisitions to tabulate (the greedy one first).
+        context_dim: ``d_s``; only 1 is tabulated.
+        action_dim: ``d_a``.
+        rng: Generator for the optimisers' restarts.
+        size: Number of grid contexts (``>= 3``).
+        tolerance: Largest loss of value accepted at an interval's midpoint (``P(success)``
+            units for the greedy choice, the acquisition's own units otherwise).
+
+    Returns:
+        The table, or None for a context of more than one dimension or when no interval passed.
+
+    Raises:
+        InvalidInput: For ``size < 3``, a negative tolerance or a non-deterministic acquisition.
+    """
+    if int(size) < 3:
+        raise InvalidInput(f"table size={size!r} must be >= 3")
+    if not float(tolerance) >= 0.0:
+        raise InvalidInput(f"table tolerance={tolerance!r} must be >= 0")
+    if context_dim != 1:
+        log.info("no decision table for a %d-dimensional context", context_dim)
+        return None
+    start = time.perf_counter()
+    n = int(size)
+    nodes = torch.linspace(0.0, 1.0, n, dtype=torch.float64)[:, None]
+    mids = 0.5 * (nodes[1:] + nodes[:-1])
+    entries: dict[int, TableEntry] = {}
+    keep: dict[int, Acquisition] = {}
+    for acq in acquisitions:
+        if not acq.deterministic:
+            raise InvalidInput(f"acquisition {acq!r} is not deterministic: it cannot be tabulated")
+        both = acq.choose_many(model, torch.cat([nodes, mids]), action_dim, rng).detach()
+        A_nodes, A_direct = both[:n], both[n:]
+        A_interp = 0.5 * (A_nodes[1:] + A_nodes[:-1])
+        v_direct = _values(acq, model, torch.cat([mids, A_direct], dim=1), rng)
+        v_interp = _values(acq, model, torch.cat([mids, A_interp], dim=1), rng)
+        err = v_direct - v_interp
+        ok = np.isfinite(err) & (err <= tolerance)
+        entries[id(acq)] = TableEntry(acq.name, A_nodes.numpy().copy(), ok, err)
+        keep[id(acq)] = acq
+    seconds = time.perf_counter() - start
+    table = DecisionTable(model, entries, keep, action_dim, tolerance, seconds)
+    if not any(e.ok.any() for e in entries.values()):
+        log.info("decision table rejected (no interval within %.3g): %r", tolerance, table)
+        return None
+    log.debug("built %r in %.2f s", table, seconds)
+    return table

@@ -1,0 +1,267 @@
+import csv
+import sqlite3
+
+import numpy as np
+import pytest
+
+from bothrow import Controller, paper_space
+from bothrow.errors import InvalidInput, StoreError
+from bothrow.space import ActionSpace, ContextSpace, Space
+from bothrow.store import SCHEMA_VERSION, Store, ThrowRecord, csv_columns
+from bothrow.types import Outcome
+
+
+def _rec(run, seq, outcome=1, s=0.1, a=(0.08, 0.07, 0.06), **kw):
+    return ThrowRecord(run, seq, 100.0 + seq, 100.5 + seq, (s,), a, outcome, **kw)
+
+
+def _fill(store, run, n, seed=0):
+    rng = np.random.default_rng(seed)
+    space = store.space
+    recs = []
+    for i in range(1, n + 1):
+        s = space.context.sample(rng)
+        a = space.action.sample(rng)
+        out = int(rng.integers(-1, 2))
+        recs.append(
+            ThrowRecord(
+                run,
+                i,
+                float(i),
+                i + 0.25,
+                tuple(s),
+                tuple(a),
+                out,
+                "direct" if out == 1 else "short",
+                {"landing_x": float(rng.random()), "n": i},
+                "mlp",
+                "epsilon-greedy",
+                p_success=float(rng.random()) if i > 3 else None,
+                decision_s=1e-4 * i,
+                refit_s=0.5 if i > 3 else None,
+                model_n=max(i - 3, 0),
+            )
+        )
+    for r in recs:
+        store.record(r)
+    return recs
+
+
+@pytest.fixture
+def db(tmp_path):
+    return tmp_path / "throws.db"
+
+
+def test_roundtrip_and_wal(db):
+    with Store(db, space=paper_space()) as st:
+        run = st.start_run({"cell": "sim:projectile", "seed": 3})
+        recs = _fill(st, run, 12)
+        assert st.throws(run) == recs
+        assert st.next_seq(run) == 13
+        assert st.integrity_check() == "ok"
+        info = st.run()
+        assert (info.id, info.throws, info.last_seq) == (run, 12, 12)
+        assert info.successes + info.failures + info.unknown == 12
+        assert info.config == {"cell": "sim:projectile", "seed": 3}
+        assert st.run(run).space == paper_space()
+    con = sqlite3.connect(db)
+    assert con.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+    assert con.execute("SELECT value FROM meta WHERE key='schema_version'").fetchone() == (
+        str(SCHEMA_VERSION),
+    )
+    con.close()
+    with Store(db) as st:  # reopening without a space adopts the stored one
+        assert st.space == paper_space()
+        assert len(st.throws(run)) == 12
+
+
+def test_sequence_must_continue_without_gaps_or_repeats(db):
+    with Store(db, space=paper_space()) as st:
+        run = st.start_run({})
+        st.record(_rec(run, 1))
+        with pytest.raises(StoreError, match="sequence at 2"):
+            st.record(_rec(run, 3))
+        with pytest.raises(StoreError, match="sequence at 2"):
+            st.record(_rec(run, 1))
+        with pytest.raises(StoreError):
+            st.record(_rec(run + 7, 1))  # no such run
+        assert st.n_throws(run) == 1
+        st.record(_rec(run, 2, outcome=-1))
+        assert [r.result for r in st.throws(run)] == [Outcome.SUCCESS, Outcome.UNKNOWN]
+
+
+def test_invalid_values_are_refused(db):
+    with Store(db, space=paper_space()) as st:
+        run = st.start_run({})
+        with pytest.raises(InvalidInput, match="t=0.5"):
+            st.record(_rec(run, 1, a=(0.5, 0.07, 0.06)))
+        with pytest.raises(InvalidInput, match="outcome 2"):
+            st.record(_rec(run, 1, outcome=2))
+        with pytest.raises(InvalidInput, match="JSON"):
+            st.record(_rec(run, 1, details={"x": object()}))
+        with pytest.raises(InvalidInput, match="JSON"):
+            st.start_run({"bad": object()})
+        st.record(_rec(run, 1, details={"x": np.float32(1.5), "v": np.arange(2)}))
+        assert st.throws(run)[0].details == {"x": 1.5, "v": [0, 1]}
+
+
+def test_foreign_text_file_is_refused_unchanged(tmp_path):
+    path = tmp_path / "notes.db"
+    path.write_bytes(b"these are my notes, not a database\n" * 20)
+    before = path.read_bytes()
+    with pytest.raises(StoreError, match="not a bothrow throw log"):
+        Store(path)
+    assert path.read_bytes() == before
+
+
+def test_foreign_sqlite_database_is_refused_unchanged(tmp_path):
+    path = tmp_path / "other.db"
+    con = sqlite3.connect(path)
+    con.execute("CREATE TABLE customers (id INTEGER, name TEXT)")
+    con.execute("INSERT INTO customers VALUES (1, 'ada')")
+    con.commit()
+    con.close()
+    before = path.read_bytes()
+    with pytest.raises(StoreError, match="customers"):
+        Store(path, space=paper_space())
+    assert path.read_bytes() == before
+
+
+def test_newer_schema_is_refused(db):
+    Store(db, space=paper_space()).close()
+    con = sqlite3.connect(db)
+    con.execute("UPDATE meta SET value = '99' WHERE key = 'schema_version'")
+    con.commit()
+    con.close()
+    with pytest.raises(StoreError, match="schema version 99"):
+        Store(db)
+
+
+def test_corrupt_database_is_refused(db):
+    with Store(db, space=paper_space()) as st:
+        run = st.start_run({})
+        _fill(st, run, 300)
+    con = sqlite3.connect(db)
+    con.execute("PRAGMA wal_checkpoint(TRUNCATE)")
+    con.close()
+    data = bytearray(db.read_bytes())
+    page = 4096
+    assert len(data) > 4 * page
+    for i in range(2 * page, len(data) - page, 7):  # scribble over the b-tree pages
+        data[i] = 0xA5
+    db.write_bytes(bytes(data))
+    with pytest.raises(StoreError, match="corrupt|not a bothrow"):
+        st = Store(db)
+        st.throws(run)
+
+
+def _other_space():
+    return Space(
+        ContextSpace(("s",), (-0.2,), (0.2,), ("m",)),
+        ActionSpace(("t", "y", "z"), (0.06, 0.04, 0.04), (0.11, 0.12, 0.09), ("s", "m", "m")),
+    )
+
+
+def test_store_of_another_space_is_refused(db):
+    with Store(db, space=paper_space()) as st:
+        run = st.start_run({})
+        _fill(st, run, 5)
+    with pytest.raises(StoreError, match=r"another space.*0\.12"):
+        Store(db, space=_other_space())
+    with Store(db) as st:
+        with pytest.raises(StoreError, match="space differs"):
+            st.start_run({}, space=_other_space())
+        ctrl = Controller.preset("paper", seed=0, space=_other_space())
+        with pytest.raises(StoreError, match="another space"):
+            st.warm_start(ctrl, run)
+        assert ctrl.n_observations == 0
+        assert len(st.runs()) == 1 and st.n_throws(run) == 5
+
+
+def test_warm_start_trains_on_known_outcomes(db):
+    with Store(db, space=paper_space()) as st:
+        run = st.start_run({})
+        recs = _fill(st, run, 40, seed=1)
+        ctrl = Controller.preset("paper", seed=0, refit_every=1)
+        assert st.warm_start(ctrl, run) == 40
+    known = [r for r in recs if r.outcome != -1]
+    assert ctrl.n_observations == len(known)
+    assert ctrl.n_unknown == 40 - len(known)
+    assert ctrl.model.is_fitted and ctrl.refit_count == 1
+    X, y = ctrl.training_data()
+    np.testing.assert_array_equal(y.numpy(), [r.outcome for r in known])
+
+
+def test_csv_roundtrip(db, tmp_path):
+    with Store(db, space=paper_space()) as st:
+        run = st.start_run({})
+        recs = _fill(st, run, 15)
+        n = st.export_csv(run, tmp_path / "run.csv")
+        assert n == 15
+        run2 = st.import_csv(tmp_path / "run.csv")
+        back = st.throws(run2)
+        assert st.run(run2).config["imported_from"] == str(tmp_path / "run.csv")
+    assert [(r.seq, r.context, r.action, r.outcome, r.details) for r in back] == [
+        (r.seq, r.context, r.action, r.outcome, r.details) for r in recs
+    ]
+    assert [r.p_success for r in back] == [r.p_success for r in recs]
+
+
+def _write(path, header, rows):
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(header)
+        w.writerows(rows)
+
+
+@pytest.mark.parametrize(
+    ("column", "value", "message"),
+    [
+        ("action.t", "0.5", "t=0.5"),
+        ("action.y", "abc", "action.y='abc' is not a number"),
+        ("context.s", "nan", "not finite"),
+        ("outcome", "MAYBE", "outcome='MAYBE'"),
+        ("details", "{oops", "not JSON"),
+        ("seq", "2", "does not follow"),
+        ("model_n", "-3", "model_n"),
+    ],
+    ids=["out-of-bounds", "not-a-number", "nan", "bad-outcome", "bad-json", "seq-repeat", "n"],
+)
+def test_malformed_csv_row_names_its_line_and_changes_nothing(db, tmp_path, column, value, message):
+    with Store(db, space=paper_space()) as st:
+        run = st.start_run({})
+        _fill(st, run, 4)
+        st.export_csv(run, tmp_path / "good.csv")
+        with open(tmp_path / "good.csv", newline="") as fh:
+            rows = list(csv.reader(fh))
+        header, body = rows[0], rows[1:]
+        body[2][header.index(column)] = value  # line 4 of the file
+        _write(tmp_path / "bad.csv", header, body)
+        with pytest.raises(InvalidInput, match=rf"bad\.csv:4: .*{message}"):
+            st.import_csv(tmp_path / "bad.csv")
+        assert [r.id for r in st.runs()] == [run]
+        assert st.n_throws(run) == 4
+
+
+def test_malformed_csv_structure(db, tmp_path):
+    with Store(db, space=paper_space()) as st:
+        run = st.start_run({})
+        header = csv_columns(paper_space())
+        _write(tmp_path / "h.csv", header[:-1], [])
+        with pytest.raises(InvalidInput, match="h.csv:1: header"):
+            st.import_csv(tmp_path / "h.csv")
+        _write(tmp_path / "f.csv", header, [["1", "0", "0"]])
+        with pytest.raises(InvalidInput, match="f.csv:2: 3 fields"):
+            st.import_csv(tmp_path / "f.csv")
+        (tmp_path / "e.csv").write_text("")
+        with pytest.raises(InvalidInput, match="e.csv:1: empty"):
+            st.import_csv(tmp_path / "e.csv")
+        assert [r.id for r in st.runs()] == [run]
+
+
+def test_new_store_needs_a_space(db):
+    with Store(db) as st:
+        with pytest.raises(StoreError, match="needs a space"):
+            st.start_run({})
+    with pytest.raises(StoreError, match="folder"):
+        Store(db.parent)

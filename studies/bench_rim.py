@@ -1,0 +1,88 @@
+"""Benchmark of the rim simulator: throws per second per core, and speed-up across processes.
+
+Throws are uniformly random in-bound actions at random contexts (the cell's own stream), with
+rendering off. Single-core figures are medians over ``--repeats`` timed batches, for
+``RimCell.throw`` (which simulates a stone that is in until it rests, for the bucket camera), for
+``RimCell.run`` without that settling (what ``success_probability`` does), and for
+``ProjectileCell.throw`` as the baseline measured in the same run. The parallel figure runs the
+same total number of throws split over 1, 2, ... worker processes and divides the throughputs.
+
+Example::
+
+    python -m studies.bench_rim --throws 400 --repeats 5
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+
+def _throws(kind: str, n: int, seed: int) -> float:
+    """Seconds for ``n`` random throws of a kind: ``rim``, ``rim-nosettle``, ``projectile``."""
+    from sims.projectile import ProjectileCell
+    from sims.rim import RimCell
+
+    cell = ProjectileCell(seed=seed) if kind == "projectile" else RimCell(seed=seed)
+    rng = np.random.default_rng(seed + 1)
+    S = [cell.next_object() for _ in range(n)]
+    A = cell.space.action.sample(rng, n)
+    if kind == "rim-nosettle":
+        draws = [cell.draw() for _ in range(n)]
+        t0 = time.perf_counter()
+        for s, a, d in zip(S, A, draws, strict=True):
+            cell.run(s, a, d)
+        return time.perf_counter() - t0
+    t0 = time.perf_counter()
+    for s, a in zip(S, A, strict=True):
+        cell.throw(s, a)
+    return time.perf_counter() - t0
+
+
+def _parallel(workers: int, n: int, seed: int) -> float:
+    """Wall seconds for ``n`` rim throws per worker, ``workers`` processes at once."""
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        # warm the workers (imports) before timing
+        list(pool.map(_throws, ["rim"] * workers, [2] * workers, range(workers)))
+        t0 = time.perf_counter()
+        list(pool.map(_throws, ["rim"] * workers, [n] * workers, range(seed, seed + workers)))
+        return time.perf_counter() - t0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Print the benchmark's figures."""
+    p = argparse.ArgumentParser(prog="bench_rim", description=__doc__.split("\n")[0])
+    p.add_argument("--throws", type=int, default=400, help="throws per timed batch (default 400)")
+    p.add_argument("--repeats", type=int, default=5, help="timed batches per figure (default 5)")
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="most processes")
+    p.add_argument("--seed", type=int, default=0, help="seed of the first batch (default 0)")
+    args = p.parse_args(argv)
+    n = args.throws
+    print(f"rim simulator benchmark: {n} throws per batch, {args.repeats} batches, 1 core")
+    rates = {}
+    for kind in ("rim", "rim-nosettle", "projectile"):
+        secs = [_throws(kind, n, args.seed + r) for r in range(args.repeats)]
+        per = np.asarray(secs) / n
+        rates[kind] = 1.0 / float(np.median(per))
+        print(
+            f"  {kind:13s} {rates[kind]:10.1f} throws/s   median {1e3 * np.median(per):.3f} ms, "
+            f"min {1e3 * per.min():.3f} ms, max {1e3 * per.max():.3f} ms per throw"
+        )
+    print(f"  projectile / rim throughput ratio: {rates['projectile'] / rates['rim']:.0f}x")
+    print(f"parallel speed-up (rim throw, {n} throws per worker, median of {args.repeats}):")
+    base = None
+    for w in range(1, max(1, args.workers) + 1):
+        wall = float(np.median([_parallel(w, n, args.seed + 100 * r) for r in range(args.repeats)]))
+        rate = w * n / wall
+        base = base or rate
+        print(f"  {w} process(es): {rate:8.1f} throws/s in total, speed-up {rate / base:.2f}x")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

@@ -56,7 +56,7 @@ class SampleEfficiencyConfig:
         scheduler: Dask scheduler address; runs go to that cluster instead of local processes.
         out: Folder that receives the study's results.
         figures: Also copy the figures and the table to this folder (e.g. docs/figures/...).
-        from_runs: Instead of running, summarise these runs.json files (merged).
+        from_runs: Instead of running, summarise these run files (runs.json or runs/*.json).
     """
 
     cell: str = "projectile"
@@ -326,8 +326,8 @@ def plot(summary: dict[str, dict[str, Any]], folder: Path, cell: str) -> list[Pa
     return paths
 
 
-def tasks_for(cfg: SampleEfficiencyConfig) -> list[dict[str, Any]]:
-    """One task per (protocol, preset, seed)."""
+def tasks_for(cfg: SampleEfficiencyConfig, save: str = "") -> list[dict[str, Any]]:
+    """One task per (protocol, preset, seed); each run is also saved to folder ``save``."""
     tasks: list[dict[str, Any]] = []
     for protocol in cfg.protocols:
         if protocol not in ("sequential", "paper"):
@@ -344,6 +344,7 @@ def tasks_for(cfg: SampleEfficiencyConfig) -> list[dict[str, Any]]:
                         "every": cfg.eval_every if protocol == "sequential" else cfg.batch,
                         "n_eval": cfg.eval_contexts,
                         "repeats": cfg.rim_repeats,
+                        "save": save,
                     }
                 )
     return tasks
@@ -358,11 +359,20 @@ def run_task(
     every: int,
     n_eval: int,
     repeats: int,
+    save: str = "",
 ) -> dict[str, Any]:
-    """Dispatch one task to its protocol (a picklable top-level function)."""
+    """Dispatch one task to its protocol (a picklable top-level function).
+
+    With ``save``, the run is also written to ``save/PROTOCOL-PRESET-SEED.json`` as soon as it
+    ends, so an interrupted study keeps its finished runs (``--from-runs`` reads them back).
+    """
     if protocol == "sequential":
-        return run_sequential(preset, cell_name, seed, throws, every, n_eval, repeats)
-    return run_paper(preset, cell_name, seed, throws, every, n_eval, repeats)
+        run = run_sequential(preset, cell_name, seed, throws, every, n_eval, repeats)
+    else:
+        run = run_paper(preset, cell_name, seed, throws, every, n_eval, repeats)
+    if save:
+        write_json(Path(save) / f"{protocol}-{preset}-{seed}.json", run)
+    return run
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -376,10 +386,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     write_json(folder / "config.json", asdict(cfg))
     start = time.perf_counter()
     if cfg.from_runs:
-        runs = [r for path in cfg.from_runs for r in json.loads(Path(path).read_text())]
+        runs = []
+        for path in cfg.from_runs:
+            data = json.loads(Path(path).read_text())
+            runs.extend(data if isinstance(data, list) else [data])
     else:
+        save = folder / "runs"
+        save.mkdir(exist_ok=True)
         runs = run_all(
-            run_task, tasks_for(cfg), workers=cfg.workers or None, scheduler=cfg.scheduler or None
+            run_task,
+            tasks_for(cfg, str(save)),
+            workers=cfg.workers or None,
+            scheduler=cfg.scheduler or None,
         )
     write_json(folder / "runs.json", runs)
     summary: dict[str, dict[str, Any]] = {}

@@ -30,6 +30,8 @@ import logging
 import math
 import time
 import warnings
+from collections.abc import Callable
+from statistics import NormalDist
 from typing import Any
 
 import gpytorch
@@ -286,9 +288,60 @@ class GPClassifier(ApproximateGPyTorchModel, SuccessModel):
         """Equal-tailed credible band of ``P(success) = Phi(f)`` at ``X`` (``batch x d``)."""
         if not 0.0 < float(level) < 1.0:
             raise InvalidInput(f"level={level!r} is outside (0, 1)")
-        z = float(torch.distributions.Normal(0.0, 1.0).icdf(torch.tensor(0.5 + level / 2)))
+        z = NormalDist().inv_cdf(0.5 + float(level) / 2.0)
         mu, sd = self.latent(X)
         return _phi(mu - z * sd), _phi(mu + z * sd)
+
+    def sample_path(
+        self, generator: torch.Generator, num_features: int = 1024
+    ) -> Callable[[Tensor], Tensor]:
+        """Draw one posterior function sample ``f ~ q(f)`` as a deterministic function of ``X``.
+
+        Matheron's rule (Wilson et al. 2020), as in botorch's ``draw_matheron_paths`` for a
+        variational GP: a prior path from ``num_features`` random Fourier features of the
+        fitted kernel (Matern-5/2: Student-t frequencies with 5 degrees of freedom), plus the
+        kernel-weighted correction that makes it match ``u ~ q(u)`` at the inducing points.
+        Written against the cached factors, so evaluating the path costs two small products
+        (botorch's own path runs through gpytorch's lazy kernels, ~100x slower here).
+
+        Args:
+            generator: Source of the sample's randomness.
+            num_features: Number of random Fourier features of the prior path.
+
+        Returns:
+            ``path(X)``: the sampled latent at ``X`` (``batch x d``), shape ``batch``,
+            differentiable in ``X``.
+        """
+        c = self._cache
+        d = self.dim
+        kw = {"generator": generator, "dtype": torch.float64}
+        z = torch.randn(num_features, d, **kw)
+        if c["matern"]:
+            # Student-t(5) frequencies: a normal scaled by 1/sqrt(Gamma(5/2, rate 5/2)).
+            chi2 = (torch.randn(num_features, 5, **kw) ** 2).sum(-1)
+            z = z / torch.sqrt(chi2 / 5.0).unsqueeze(-1)
+        omega = z / c["lengthscale"].reshape(1, d)
+        phase = 2.0 * math.pi * torch.rand(num_features, **kw)
+        scale = torch.sqrt(2.0 * c["outputscale"] / num_features)
+        theta = torch.randn(num_features, **kw)
+        eps = torch.randn(c["Z"].shape[0], **kw)
+
+        def prior(X: Tensor) -> Tensor:
+            return scale * torch.cos(X @ omega.mT + phase) @ theta
+
+        kern = _matern52 if c["matern"] else _rbf
+        Z, L = c["Z"], c["L"]
+        u = L @ (c["m"] + c["Lq"] @ eps)  # u - constant, u ~ q(u)
+        resid = (u - prior(Z)).unsqueeze(-1)
+        weights = torch.cholesky_solve(resid, L).squeeze(-1)
+
+        def path(X: Tensor) -> Tensor:
+            X = as_tensor(X)
+            flat = X.reshape(-1, d)
+            K = kern(flat, Z, c["lengthscale"], c["outputscale"])
+            return (c["constant"] + prior(flat) + K @ weights).reshape(X.shape[:-1])
+
+        return path
 
     def __repr__(self) -> str:
         n = self.train_inputs[0].shape[0]
@@ -411,4 +464,8 @@ def _predictive_cache(gp: _LatentGP) -> dict[str, Any]:
         "constant": gp.mean_module.constant.detach().clone(),
         "alpha": alpha,
         "B": 0.5 * (B + B.mT),
+        "L": L,
+        "m": m.clone(),
+        "Lq": Lq.clone(),
+        "matern": isinstance(gp.covar_module.base_kernel, MaternKernel),
     }

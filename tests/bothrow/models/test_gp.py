@@ -1,0 +1,186 @@
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from bothrow.errors import InvalidInput
+from bothrow.models import GPClassifier
+from bothrow.models.gp import farthest_point_subset
+
+
+def _boundary_data(n: int, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
+    g = torch.Generator().manual_seed(seed)
+    X = torch.rand(n, 2, generator=g, dtype=torch.float64)
+    # Known boundary: success inside the disc of radius 0.3 around (0.5, 0.5).
+    y = (((X - 0.5) ** 2).sum(-1) < 0.09).double()
+    return X, y
+
+
+@pytest.fixture(scope="module")
+def fitted() -> GPClassifier:
+    X, y = _boundary_data(120)
+    return GPClassifier(dim=2).fitted(X, y, seed=0)
+
+
+def test_learns_a_known_2d_boundary(fitted):
+    g = torch.linspace(0.02, 0.98, 25, dtype=torch.float64)
+    X = torch.cartesian_prod(g, g)
+    truth = ((X - 0.5) ** 2).sum(-1) < 0.09
+    p = fitted.probability(X).detach()
+    accuracy = float(((p > 0.5) == truth).double().mean())
+    assert accuracy > 0.9
+    assert float(p[truth].mean()) > 0.6
+    assert float(p[~truth].mean()) < 0.25
+
+
+def test_probability_is_the_probit_of_the_latent_marginal(fitted):
+    X = torch.rand(7, 2, generator=torch.Generator().manual_seed(1), dtype=torch.float64)
+    mu, sd = fitted.latent(X)
+    expected = torch.distributions.Normal(0.0, 1.0).cdf(mu / torch.sqrt(1 + sd**2))
+    assert fitted.probability(X).tolist() == pytest.approx(expected.tolist(), abs=1e-12)
+
+
+def test_fast_latent_matches_the_botorch_posterior(fitted):
+    X = torch.rand(9, 2, generator=torch.Generator().manual_seed(2), dtype=torch.float64)
+    mu, sd = fitted.latent(X)
+    post = fitted.posterior(X)
+    assert mu.tolist() == pytest.approx(post.mean.squeeze(-1).tolist(), abs=1e-6)
+    assert sd.tolist() == pytest.approx(post.variance.squeeze(-1).sqrt().tolist(), abs=1e-6)
+
+
+def test_latent_is_differentiable_in_x(fitted):
+    X = torch.full((3, 2), 0.3, dtype=torch.float64, requires_grad=True)
+    fitted.probability(X).sum().backward()
+    assert X.grad is not None and bool(torch.isfinite(X.grad).all())
+    assert float(X.grad.abs().sum()) > 0
+
+
+def test_credible_band_brackets_and_widens_with_level(fitted):
+    X = torch.rand(11, 2, generator=torch.Generator().manual_seed(3), dtype=torch.float64)
+    lo50, hi50 = fitted.interval(X, 0.5)
+    lo95, hi95 = fitted.interval(X, 0.95)
+    mu, sd = fitted.latent(X)
+    median = torch.distributions.Normal(0.0, 1.0).cdf(mu)
+    assert bool((lo95 <= lo50).all() and (lo50 <= median).all() and (median <= hi50).all())
+    assert bool((hi50 <= hi95).all())
+    z = 1.959963984540054
+    phi = torch.distributions.Normal(0.0, 1.0).cdf
+    assert lo95.tolist() == pytest.approx(phi(mu - z * sd).tolist(), abs=1e-9)
+    with pytest.raises(InvalidInput, match="level"):
+        fitted.interval(X, 1.0)
+
+
+def test_fitted_returns_a_new_model_and_leaves_self_unchanged(fitted):
+    X, y = _boundary_data(121, seed=5)
+    probe = torch.rand(5, 2, generator=torch.Generator().manual_seed(4), dtype=torch.float64)
+    before = fitted.probability(probe).detach().clone()
+    refit = fitted.fitted(X, y)
+    assert refit is not fitted
+    assert torch.equal(fitted.probability(probe).detach(), before)
+    assert refit.fit_info["steps"] <= refit.warm_maxiter
+
+
+def test_warm_start_continues_from_the_previous_posterior():
+    X, y = _boundary_data(80)
+    first = GPClassifier(dim=2).fitted(X, y)
+    # Refitting on the same data from its own fit: the projected warm start is the optimum.
+    again = first.fitted(X, y)
+    probe = torch.rand(20, 2, generator=torch.Generator().manual_seed(6), dtype=torch.float64)
+    assert again.probability(probe).tolist() == pytest.approx(
+        first.probability(probe).tolist(), abs=0.02
+    )
+    assert again.fit_info["loss"] <= first.fit_info["loss"] + 1e-6
+
+
+def test_fit_is_deterministic():
+    X, y = _boundary_data(60)
+    a = GPClassifier(dim=2).fitted(X, y, seed=0)
+    b = GPClassifier(dim=2).fitted(X, y, seed=1)
+    probe = torch.rand(8, 2, generator=torch.Generator().manual_seed(7), dtype=torch.float64)
+    assert torch.equal(a.probability(probe), b.probability(probe))
+
+
+def test_inducing_points_are_capped():
+    X, y = _boundary_data(150)
+    model = GPClassifier(dim=2, max_inducing=32, maxiter=30).fitted(X, y)
+    assert model.fit_info["inducing"] == 32
+    assert model.model.variational_strategy.inducing_points.shape == (32, 2)
+    # Below the doubling point the inducing points are kept; at 2x they are re-chosen.
+    X2, y2 = _boundary_data(160, seed=1)
+    kept = model.fitted(X2, y2)
+    assert torch.equal(
+        kept.model.variational_strategy.inducing_points,
+        model.model.variational_strategy.inducing_points,
+    )
+
+
+def test_farthest_point_subset_spreads_out():
+    X = torch.tensor([[0.0, 0.0], [0.01, 0.0], [1.0, 1.0], [0.5, 0.5], [0.0, 1.0]])
+    idx = farthest_point_subset(X, 3).tolist()
+    assert len(set(idx)) == 3
+    assert not {0, 1} <= set(idx)
+
+
+def test_unfitted_model_is_the_prior():
+    model = GPClassifier(dim=3)
+    assert not model.is_fitted
+    mu, sd = model.latent(torch.rand(4, 3, dtype=torch.float64))
+    assert mu.tolist() == pytest.approx([-1.0] * 4)
+    assert sd.tolist() == pytest.approx([2.0] * 4)
+
+
+@pytest.mark.parametrize(
+    ("X", "y", "match"),
+    [
+        (torch.rand(5, 2), torch.tensor([0.0, 1.0, 1.0, -1.0, 0.0]), "labels"),
+        (torch.rand(5, 3), torch.zeros(5), "shape"),
+        (torch.rand(5, 2), torch.zeros(4), "shape"),
+    ],
+    ids=["minus-one-label", "wrong-dim", "length-mismatch"],
+)
+def test_bad_training_data_is_rejected(X, y, match):
+    with pytest.raises(InvalidInput, match=match):
+        GPClassifier(dim=2).fitted(X, y)
+
+
+def test_bad_settings_are_rejected():
+    with pytest.raises(InvalidInput, match="kernel"):
+        GPClassifier(dim=2, kernel="linear")
+    with pytest.raises(InvalidInput, match="max_inducing"):
+        GPClassifier(dim=2, max_inducing=0)
+
+
+def test_sample_paths_follow_the_posterior(fitted):
+    X = torch.tensor([[0.5, 0.5], [0.1, 0.9]], dtype=torch.float64)
+    gen = torch.Generator().manual_seed(0)
+    draws = torch.stack([fitted.sample_path(gen)(X) for _ in range(600)]).detach()
+    mu, sd = fitted.latent(X)
+    assert draws.mean(0).tolist() == pytest.approx(mu.tolist(), abs=4 * float(sd.max()) / 24)
+    assert draws.std(0).tolist() == pytest.approx(sd.tolist(), rel=0.15)
+    same = fitted.sample_path(torch.Generator().manual_seed(3))(X)
+    again = fitted.sample_path(torch.Generator().manual_seed(3))(X)
+    assert torch.equal(same, again)
+
+
+def test_rbf_kernel_also_learns():
+    X, y = _boundary_data(100)
+    model = GPClassifier(dim=2, kernel="rbf").fitted(X, y)
+    assert float(model.probability(torch.tensor([[0.5, 0.5]], dtype=torch.float64))) > 0.6
+    assert math.isfinite(model.fit_info["loss"])
+
+
+def test_controller_keeps_the_last_model_when_a_fit_fails():
+    from bothrow import Controller
+    from bothrow.errors import FitWarning
+
+    ctrl = Controller.preset("gp-ucb", seed=0)
+    for i in range(5):
+        ctrl.observe(0.01 * i, [0.08, 0.07, 0.06], i % 2)
+    good = ctrl.model
+    assert good.is_fitted
+    ctrl._y[0] = math.nan  # corrupt the training set behind the controller's back
+    with pytest.warns(FitWarning, match="keeping the last good model"):
+        assert not ctrl.refit()
+    assert ctrl.model is good

@@ -76,6 +76,8 @@ class ProjectileCell:
         self.rng = np.random.default_rng(seed)
         self.config = config or ProjectileConfig()
         self.space = space or paper_space()
+        #: Stones at rest in the bucket (dicts for :func:`sims.bucket_view.render_bucket`).
+        self.bucket: list[dict[str, Any]] = []
 
     def next_object(self) -> float:
         """Draw the next object's lateral position, uniform over the context box, m."""
@@ -146,9 +148,29 @@ class ProjectileCell:
         c = self.config
         details = {"landing_x": x, "delay": delay}
         if self._margin(np.array(x)) > 0.0:
+            # It comes to rest where it fell, its centre at least 2 cm from the walls.
+            rest = float(np.clip(x, c.bucket_near + 0.02, c.bucket_far - 0.02))
+            self.bucket.append({"x": rest, "seed": len(self.bucket)})
             return Outcome(1, "direct", details)
         reason = "short" if x < 0.5 * (c.bucket_near + c.bucket_far) else "long"
         return Outcome(0, reason, details)
+
+    def bucket_view(
+        self, rng: np.random.Generator | int | None = None, **render: Any
+    ) -> np.ndarray:
+        """The bucket camera's frame: a top-down BGR image with every stone that landed in it.
+
+        Args:
+            rng: Generator (or seed) for the sensor noise.
+            **render: Passed to :func:`sims.bucket_view.render_bucket` (size, lighting, ...).
+        """
+        from sims.bucket_view import render_bucket
+
+        return render_bucket(self.bucket, rng=rng, **render)
+
+    def empty_bucket(self) -> None:
+        """Remove every stone from the bucket."""
+        self.bucket.clear()
 
 
 def _positive_fraction(g: np.ndarray) -> np.ndarray:

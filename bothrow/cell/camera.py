@@ -1,0 +1,563 @@
+"""The bucket camera and the detector that decides from its frames whether a throw succeeded.
+
+:class:`BucketCamera` wraps :class:`cv2.VideoCapture` (a device index, a video file, or a stream
+URL such as the emulator's ``http://127.0.0.1:PORT/bucket.mjpg``). A live source is read by a
+background thread that keeps the newest frame, so :meth:`BucketCamera.frames` returns frames
+taken *after* it was called, never stale buffered ones; a capture that stops delivering, or
+delivers bit-identical frames (a frozen driver: a real sensor's noise never repeats), raises
+:class:`CameraError`.
+
+:class:`BucketDetector` is background subtraction inside the bucket ROI: the per-pixel median
+of a few reference frames taken just before the throw against the median of a few frames after
+the stone settled, both smoothed; the current image is rescaled per channel to the reference's
+brightness (slow lighting drift), then the largest per-channel absolute difference is
+thresholded, opened and closed, and the largest blob's area decides. Stones already in the
+bucket are in the reference and do not count again.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import threading
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any, Protocol, runtime_checkable
+
+import cv2
+import numpy as np
+
+from bothrow.errors import HardwareError, InvalidInput
+
+__all__ = [
+    "BucketCamera",
+    "BucketDetector",
+    "Camera",
+    "CameraError",
+    "CameraFrozen",
+    "Detection",
+    "DetectorConfig",
+    "calibrate",
+]
+
+log = logging.getLogger(__name__)
+
+
+class CameraError(HardwareError):
+    """The camera could not deliver fresh frames (closed, stalled, unreadable)."""
+
+
+class CameraFrozen(CameraError):
+    """The camera delivers bit-identical frames: the image is frozen."""
+
+
+@runtime_checkable
+class Camera(Protocol):
+    """What a cell needs from a camera: ``n`` fresh frames, or :class:`CameraError`."""
+
+    def frames(self, n: int) -> list[np.ndarray]:
+        """Return ``n`` frames captured after the call, BGR ``uint8``."""
+        ...
+
+    def close(self) -> None:
+        """Release the capture."""
+        ...
+
+
+def _parse_source(source: int | str) -> int | str:
+    if isinstance(source, bool):
+        raise InvalidInput(f"camera source {source!r} is not a device index, file or URL")
+    if isinstance(source, int):
+        if source < 0:
+            raise InvalidInput(f"camera device index {source} is negative")
+        return source
+    if isinstance(source, str) and source.strip():
+        return int(source) if source.strip().isdigit() else source
+    raise InvalidInput(f"camera source {source!r} is not a device index, file or URL")
+
+
+class BucketCamera:
+    """Frames from the camera over the bucket, through :class:`cv2.VideoCapture`.
+
+    Args:
+        source: Device index (``0``), video file path, or stream URL.
+        open_timeout: Seconds to wait for the source to open and deliver a first frame.
+        read_timeout: Seconds to wait for each fresh frame.
+        frozen_frames: This many bit-identical frames in a row mean a frozen capture.
+        backend: A ``cv2.CAP_*`` backend (default: OpenCV's choice; FFmpeg for URLs).
+
+    Raises:
+        InvalidInput: For a malformed source or settings.
+        CameraError: If the source does not open or delivers no frame within ``open_timeout``.
+    """
+
+    def __init__(
+        self,
+        source: int | str,
+        *,
+        open_timeout: float = 5.0,
+        read_timeout: float = 1.0,
+        frozen_frames: int = 3,
+        backend: int | None = None,
+    ) -> None:
+        self.source = _parse_source(source)
+        if not (open_timeout > 0 and read_timeout > 0):
+            raise InvalidInput(f"time-outs {open_timeout!r}, {read_timeout!r} must be > 0")
+        if (
+            isinstance(frozen_frames, bool)
+            or not isinstance(frozen_frames, int)
+            or frozen_frames < 2
+        ):
+            raise InvalidInput(f"frozen_frames={frozen_frames!r} must be an integer >= 2")
+        self.open_timeout = float(open_timeout)
+        self.read_timeout = float(read_timeout)
+        self.frozen_frames = frozen_frames
+        self.live = isinstance(self.source, int) or "://" in str(self.source)
+        if backend is None:
+            backend = cv2.CAP_FFMPEG if isinstance(self.source, str) else cv2.CAP_ANY
+        self.backend = backend
+        self._cond = threading.Condition()
+        self._frame: np.ndarray | None = None
+        self._count = 0
+        self._repeats = 0
+        self._error: str | None = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._cap: Any = None
+        if self.live:
+            self._thread = threading.Thread(target=self._reader, name="bucket-camera", daemon=True)
+            self._thread.start()
+            try:
+                self._wait_for(0, self.open_timeout)
+            except CameraError:
+                self.close()
+                raise
+        else:
+            self._cap = self._open()
+            if self._cap is None:
+                raise CameraError(f"camera source {self.source!r} does not open")
+
+    def _open(self) -> Any:
+        ms = int(1000 * max(self.open_timeout, self.read_timeout))
+        params = [cv2.CAP_PROP_OPEN_TIMEOUT_MSEC, ms, cv2.CAP_PROP_READ_TIMEOUT_MSEC, ms]
+        cap = cv2.VideoCapture(self.source, self.backend, params)
+        if not cap.isOpened():
+            cap.release()
+            return None
+        return cap
+
+    def _reader(self) -> None:
+        """Own the capture: read continuously, keep the newest frame, reopen after a failure."""
+        cap = None
+        wait = 0.05
+        while not self._stop.is_set():
+            if cap is None:
+                cap = self._open()
+                if cap is None:
+                    self._set_error(f"camera source {self.source!r} does not open")
+                    self._stop.wait(wait)
+                    wait = min(2 * wait, 1.0)
+                    continue
+            ok, frame = cap.read()
+            if not ok or frame is None:
+                cap.release()
+                cap = None
+                self._set_error(f"camera source {self.source!r} stopped delivering frames")
+                continue
+            wait = 0.05
+            with self._cond:
+                same = self._frame is not None and np.array_equal(frame, self._frame)
+                self._repeats = self._repeats + 1 if same else 0
+                self._frame = frame
+                self._count += 1
+                self._error = None
+                self._cond.notify_all()
+        if cap is not None:
+            cap.release()
+
+    def _set_error(self, message: str) -> None:
+        with self._cond:
+            self._error = message
+            self._cond.notify_all()
+
+    def _wait_for(self, after: int, timeout: float) -> tuple[int, np.ndarray, int]:
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while self._count <= after:
+                left = deadline - time.monotonic()
+                if left <= 0 or self._stop.is_set():
+                    why = f" ({self._error})" if self._error else ""
+                    raise CameraError(
+                        f"no fresh frame from {self.source!r} within {timeout:.3g} s{why}"
+                    )
+                self._cond.wait(left)
+            assert self._frame is not None
+            return self._count, self._frame, self._repeats
+
+    def frames(self, n: int = 1) -> list[np.ndarray]:
+        """Return ``n`` consecutive fresh frames (taken after this call), BGR ``uint8``.
+
+        Raises:
+            InvalidInput: If ``n`` is not a positive integer.
+            CameraError: If a frame does not arrive within ``read_timeout`` (or a file ends).
+            CameraFrozen: If the frames repeat bit for bit ``frozen_frames`` times in a row.
+        """
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise InvalidInput(f"number of frames {n!r} must be a positive integer")
+        if not self.live:
+            return self._read_file(n)
+        with self._cond:
+            count = self._count
+        out: list[np.ndarray] = []
+        for _ in range(n):
+            count, frame, repeats = self._wait_for(count, self.read_timeout)
+            if repeats >= self.frozen_frames - 1:
+                raise CameraFrozen(
+                    f"camera {self.source!r} repeated the same frame {repeats + 1} times: frozen"
+                )
+            out.append(frame)
+        return out
+
+    def _read_file(self, n: int) -> list[np.ndarray]:
+        out = []
+        for _ in range(n):
+            ok, frame = self._cap.read()
+            if not ok or frame is None:
+                raise CameraError(f"video {self.source!r} has no more frames")
+            same = bool(out) and np.array_equal(frame, out[-1])
+            self._repeats = self._repeats + 1 if same else 0
+            if self._repeats >= self.frozen_frames - 1:
+                raise CameraFrozen(f"video {self.source!r} repeats the same frame: frozen")
+            out.append(frame)
+        return out
+
+    def close(self) -> None:
+        """Stop the reader and release the capture (never raises)."""
+        self._stop.set()
+        with self._cond:
+            self._cond.notify_all()
+        if self._thread is not None:
+            self._thread.join(timeout=max(self.open_timeout, self.read_timeout) + 2.0)
+            self._thread = None
+        if self._cap is not None:
+            self._cap.release()
+            self._cap = None
+
+    def __enter__(self) -> BucketCamera:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+@dataclass(frozen=True)
+class DetectorConfig:
+    """Settings of :class:`BucketDetector`, saved by ``bothrow camera calibrate``.
+
+    Args:
+        roi: Bucket region ``(x, y, w, h)`` in pixels; None for the whole frame.
+        threshold: Grey-level change that marks a pixel as changed (after smoothing).
+        min_area: Smallest changed blob, px^2, that counts as a new object.
+        pyramid: Halvings of the resolution (``cv2.pyrDown``, itself a 5x5 Gaussian
+            smoothing) before the difference: less sensor noise and a quarter of the work each.
+        smooth: Extra Gaussian smoothing after the pyramid, px of the reduced image.
+        open_px: Size of the morphological opening that removes specks, px.
+        close_px: Size of the closing that fills the object's blob, px.
+        normalize_lighting: Rescale each channel of the current image to the reference's
+            median brightness (slow lighting drift) before the difference.
+        reference_frames: Frames whose median is the reference.
+        after_frames: Frames whose median is compared with it.
+        noise_level: The 99.9th percentile of the difference between two static medians at
+            calibration (for the record; grey levels).
+    """
+
+    roi: tuple[int, int, int, int] | None = None
+    threshold: float = 25.0
+    min_area: float = 150.0
+    pyramid: int = 1
+    smooth: float = 0.0
+    open_px: int = 3
+    close_px: int = 5
+    normalize_lighting: bool = True
+    reference_frames: int = 3
+    after_frames: int = 3
+    noise_level: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.roi is not None:
+            roi = tuple(self.roi)
+            if len(roi) != 4 or not all(isinstance(v, (int, np.integer)) for v in roi):
+                raise InvalidInput(f"roi {self.roi!r} is not four integers (x, y, w, h)")
+            if roi[0] < 0 or roi[1] < 0 or roi[2] < 1 or roi[3] < 1:
+                raise InvalidInput(f"roi {self.roi!r} needs x, y >= 0 and w, h >= 1")
+            object.__setattr__(self, "roi", tuple(int(v) for v in roi))
+        for name in ("threshold", "min_area", "smooth"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise InvalidInput(f"detector {name}={v!r} must be a finite number >= 0")
+        if not 0 < self.threshold <= 255:
+            raise InvalidInput(f"detector threshold={self.threshold!r} not in (0, 255]")
+        for name in ("pyramid", "open_px", "close_px", "reference_frames", "after_frames"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < (1 if "frames" in name else 0):
+                raise InvalidInput(f"detector {name}={v!r} must be a non-negative integer")
+
+    def save(self, path: str | Path) -> Path:
+        """Write the settings as JSON; returns the path."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(asdict(self), indent=2) + "\n")
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> DetectorConfig:
+        """Read settings written by :meth:`save`.
+
+        Raises:
+            InvalidInput: If the file is missing, not JSON, or holds unknown or invalid fields.
+        """
+        try:
+            data = json.loads(Path(path).read_text())
+        except (OSError, ValueError) as exc:
+            raise InvalidInput(f"cannot read detector settings {str(path)!r}: {exc}") from exc
+        if not isinstance(data, dict):
+            raise InvalidInput(f"detector settings {str(path)!r} are not a JSON object")
+        known = set(cls.__dataclass_fields__)
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise InvalidInput(f"detector settings {str(path)!r}: unknown fields {unknown}")
+        if data.get("roi") is not None:
+            data["roi"] = tuple(data["roi"])
+        try:
+            return cls(**data)
+        except TypeError as exc:
+            raise InvalidInput(f"detector settings {str(path)!r}: {exc}") from exc
+
+
+@dataclass(frozen=True)
+class Detection:
+    """One decision of the detector.
+
+    Args:
+        present: Whether a new object is in the bucket.
+        area: Area of the largest changed blob, px^2.
+        blobs: Areas of every blob at least ``min_area``, largest first.
+        gain: Per-channel gain applied to the current image (lighting correction).
+        evidence: Path of the saved evidence image, if one was written.
+    """
+
+    present: bool
+    area: float
+    blobs: tuple[float, ...] = ()
+    gain: tuple[float, ...] = ()
+    evidence: str | None = field(default=None)
+
+
+def _median(frames: Sequence[np.ndarray]) -> np.ndarray:
+    """Per-pixel median of 1-3 frames cheaply; ``np.median`` for more."""
+    if len(frames) == 1:
+        return frames[0]
+    if len(frames) == 2:
+        return cv2.addWeighted(frames[0], 0.5, frames[1], 0.5, 0.0)
+    if len(frames) == 3:
+        a, b, c = frames
+        lo, hi = cv2.min(a, b), cv2.max(a, b)
+        return cv2.max(lo, cv2.min(hi, c))
+    return np.median(np.stack(frames), axis=0).astype(frames[0].dtype)
+
+
+class BucketDetector:
+    """Decide from frames before and after a throw whether a new object lies in the bucket.
+
+    Args:
+        config: Settings (ROI, threshold, area, ...); defaults when None.
+
+    Example:
+        >>> import numpy as np
+        >>> det = BucketDetector(DetectorConfig(min_area=50))
+        >>> before = [np.full((120, 160, 3), 100, np.uint8)] * 3
+        >>> after = [f.copy() for f in before]
+        >>> for f in after:
+        ...     f[40:60, 60:80] = 200
+        >>> det.decide(before, after).present
+        True
+    """
+
+    def __init__(self, config: DetectorConfig | None = None) -> None:
+        self.config = config or DetectorConfig()
+        c = self.config
+        self._open_k = (
+            cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (c.open_px,) * 2) if c.open_px else None
+        )
+        self._close_k = (
+            cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (c.close_px,) * 2) if c.close_px else None
+        )
+
+    def _check(self, frames: Sequence[np.ndarray], what: str) -> list[np.ndarray]:
+        if len(frames) == 0:
+            raise InvalidInput(f"no {what} frames")
+        out = []
+        for f in frames:
+            f = np.asarray(f)
+            if f.dtype != np.uint8 or f.ndim not in (2, 3) or (f.ndim == 3 and f.shape[2] != 3):
+                raise InvalidInput(
+                    f"{what} frame of shape {f.shape} and dtype {f.dtype} is not a BGR or grey "
+                    "uint8 image"
+                )
+            if f.ndim == 2:
+                f = cv2.cvtColor(f, cv2.COLOR_GRAY2BGR)
+            out.append(f)
+        if any(f.shape != out[0].shape for f in out):
+            raise InvalidInput(f"{what} frames differ in shape: {[f.shape for f in out]}")
+        return out
+
+    def _crop(self, img: np.ndarray) -> np.ndarray:
+        roi = self.config.roi
+        if roi is None:
+            return img
+        x, y, w, h = roi
+        H, W = img.shape[:2]
+        if x + w > W or y + h > H:
+            raise InvalidInput(f"roi {roi} does not fit a {W}x{H} frame")
+        return img[y : y + h, x : x + w]
+
+    def _prepare(self, frames: Sequence[np.ndarray]) -> np.ndarray:
+        img = _median([self._crop(f) for f in frames])
+        for _ in range(self.config.pyramid):
+            img = cv2.pyrDown(img)
+        s = self.config.smooth
+        # uint8 throughout: OpenCV's saturating kernels are several times faster than float.
+        return cv2.GaussianBlur(img, (0, 0), s) if s > 0 else img
+
+    def difference(
+        self, before: Sequence[np.ndarray], after: Sequence[np.ndarray]
+    ) -> tuple[np.ndarray, np.ndarray, tuple[float, ...]]:
+        """The change image, its cleaned binary mask and the lighting gain used.
+
+        Returns:
+            ``(diff, mask, gain)``: ``diff`` is ``uint8`` (largest per-channel absolute
+            difference, ROI-sized), ``mask`` the thresholded and cleaned ``uint8`` mask.
+
+        Raises:
+            InvalidInput: For frames that are not uint8 images of one shape, or a ROI that
+                does not fit them.
+        """
+        before = self._check(before, "reference")
+        after = self._check(after, "after")
+        if before[0].shape != after[0].shape:
+            raise InvalidInput(f"frames before {before[0].shape} and after {after[0].shape} differ")
+        ref, cur = self._prepare(before), self._prepare(after)
+        # Where both images are saturated the true change is unknown: it counts as none.
+        _, sat_ref = cv2.threshold(ref, 249, 255, cv2.THRESH_BINARY)
+        _, sat_cur = cv2.threshold(cur, 249, 255, cv2.THRESH_BINARY)
+        saturated = cv2.bitwise_and(sat_ref, sat_cur)
+        gain: tuple[float, ...] = (1.0, 1.0, 1.0)
+        if self.config.normalize_lighting:
+            # Medians of a sparse grid are robust to the object and cheap.
+            r = np.median(ref[::4, ::4].reshape(-1, 3), axis=0)
+            q = np.median(cur[::4, ::4].reshape(-1, 3), axis=0)
+            g = np.where(q >= 1.0, r / np.maximum(q, 1.0), 1.0)
+            gain = tuple(float(v) for v in g)
+            cur = cv2.multiply(cur, (*gain, 0.0))
+        b, g_, r_ = cv2.split(cv2.subtract(cv2.absdiff(cur, ref), saturated))
+        diff = cv2.max(cv2.max(b, g_), r_)
+        _, mask = cv2.threshold(diff, self.config.threshold, 255, cv2.THRESH_BINARY)
+        if self._open_k is not None:
+            mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, self._open_k)
+        if self._close_k is not None:
+            mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, self._close_k)
+        return diff, mask, gain
+
+    def decide(
+        self,
+        before: Sequence[np.ndarray],
+        after: Sequence[np.ndarray],
+        evidence: str | Path | None = None,
+    ) -> Detection:
+        """Whether a new object appeared between the ``before`` and ``after`` frames.
+
+        Args:
+            before: Reference frames taken before the throw (BGR or grey ``uint8``).
+            after: Frames taken after the object settled, same shape.
+            evidence: If given, write a PNG there: the after image with the blobs outlined
+                beside the change mask.
+
+        Raises:
+            InvalidInput: For malformed frames or a ROI that does not fit them.
+        """
+        diff, mask, gain = self.difference(before, after)
+        contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        px = 4.0**self.config.pyramid  # full-resolution pixels per reduced pixel
+        areas = sorted((px * float(cv2.contourArea(c)) for c in contours), reverse=True)
+        largest = areas[0] if areas else 0.0
+        blobs = tuple(a for a in areas if a >= self.config.min_area)
+        path = None
+        if evidence is not None:
+            path = str(self._write_evidence(evidence, after, contours, mask, bool(blobs), largest))
+        return Detection(bool(blobs), largest, blobs, gain, path)
+
+    def _write_evidence(
+        self,
+        path: str | Path,
+        after: Sequence[np.ndarray],
+        contours: Sequence[np.ndarray],
+        mask: np.ndarray,
+        present: bool,
+        area: float,
+    ) -> Path:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        view = self._crop(_median(self._check(after, "after"))).copy()
+        up = 2**self.config.pyramid
+        big = [up * c for c in contours if up * up * cv2.contourArea(c) >= self.config.min_area]
+        cv2.drawContours(view, big, -1, (0, 255, 0) if present else (0, 0, 255), 2)
+        label = f"{'IN' if present else 'OUT'} area={area:.0f}px thr={self.config.threshold:g}"
+        cv2.putText(view, label, (8, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 255, 255), 2)
+        mask = cv2.resize(mask, (view.shape[1], view.shape[0]), interpolation=cv2.INTER_NEAREST)
+        panel = np.concatenate([view, cv2.cvtColor(mask, cv2.COLOR_GRAY2BGR)], axis=1)
+        if not cv2.imwrite(str(path), panel):
+            raise InvalidInput(f"cannot write evidence image {str(path)!r}")
+        return path
+
+
+def calibrate(
+    frames: Sequence[np.ndarray],
+    roi: tuple[int, int, int, int] | None = None,
+    *,
+    min_area: float = 150.0,
+    margin: float = 3.0,
+    min_threshold: float = 20.0,
+    base: DetectorConfig | None = None,
+) -> DetectorConfig:
+    """Detector settings from frames of the static bucket (nothing moving, lighting steady).
+
+    The frames are split into groups the size the detector uses; the change image between
+    groups is pure sensor noise, and the threshold is ``margin`` times its 99.9th percentile
+    (at least ``min_threshold``).
+
+    Args:
+        frames: At least ``2 * reference_frames`` frames of the static bucket.
+        roi: Bucket region ``(x, y, w, h)``, px; None for the whole frame.
+        min_area: Smallest object blob, px^2 (about a fifth of the smallest object's image).
+        margin: Safety factor over the noise level.
+        min_threshold: Lowest threshold ever set, grey levels.
+        base: Other settings to keep (defaults otherwise).
+
+    Raises:
+        InvalidInput: With too few frames or bad settings.
+    """
+    base = base or DetectorConfig()
+    k = base.reference_frames
+    if len(frames) < 2 * k:
+        raise InvalidInput(f"calibration needs at least {2 * k} frames, got {len(frames)}")
+    probe = BucketDetector(replace(base, roi=roi, threshold=255.0, min_area=min_area))
+    levels = []
+    for i in range(0, len(frames) - 2 * k + 1, k):
+        diff, _, _ = probe.difference(frames[i : i + k], frames[i + k : i + 2 * k])
+        levels.append(float(np.percentile(diff, 99.9)))
+    noise = max(levels)
+    threshold = float(min(max(min_threshold, margin * noise), 255.0))
+    return replace(base, roi=roi, threshold=threshold, min_area=min_area, noise_level=noise)

@@ -1,0 +1,601 @@
+"""The cell emulator: the robot protocol, the bucket camera and the conveyor feed, over sockets.
+
+A simulator (found by name through :func:`bothrow.cell.registry.load_sim`) decides each throw's
+outcome and draws the bucket; the emulator serves
+
+- the robot protocol of :mod:`bothrow.cell.protocol` on ``port``, checking every value
+  against its own bounds as the RAPID module does;
+- the bucket camera as an MJPEG stream, ``http://HOST:PORT+1/bucket.mjpg`` (a single frame
+  at ``/bucket.jpg``), which :class:`cv2.VideoCapture` opens; frames carry fresh sensor noise
+  and a slow lighting drift;
+- the conveyor feed of :mod:`bothrow.cell.conveyor` on ``port + 2`` (JSON lines).
+
+Everything listens on 127.0.0.1 unless another host is asked for. Faults are injected with the
+switches of :class:`Faults`, at start-up or while it runs.
+"""
+
+from __future__ import annotations
+
+import logging
+import socket
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import cv2
+import numpy as np
+
+from bothrow.cell._net import LineSocket, check_port, is_loopback
+from bothrow.cell.conveyor import format_message
+from bothrow.cell.protocol import PROTOCOL_VERSION, Reply, Request, parse_request
+from bothrow.errors import InvalidInput, ProtocolError
+from bothrow.space import Space, paper_space
+from bothrow.types import Outcome
+
+__all__ = ["EmulatedThrow", "Emulator", "Faults"]
+
+log = logging.getLogger(__name__)
+
+FAULTS = ("drop", "delay_ack", "garbage", "nak", "freeze", "stall")
+
+
+@dataclass
+class Faults:
+    """Fault-injection switches; change them at any time (each read is atomic).
+
+    Args:
+        drop: Probability that the robot closes the connection mid-throw (after ``ACK``,
+            before ``DONE``; the throw is executed).
+        delay_ack: Seconds the robot waits before each ``ACK``.
+        garbage: Probability that the robot answers a throw with a garbage line instead of
+            ``ACK`` (the throw is executed).
+        nak: Probability that the robot refuses a throw (``NAK``; nothing moves).
+        freeze: The camera repeats its last frame bit for bit.
+        stall: The camera stops sending frames (the stream stays open).
+    """
+
+    drop: float = 0.0
+    delay_ack: float = 0.0
+    garbage: float = 0.0
+    nak: float = 0.0
+    freeze: bool = False
+    stall: bool = False
+
+    def __post_init__(self) -> None:
+        for name in ("drop", "garbage", "nak"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and 0.0 <= v <= 1.0):
+                raise InvalidInput(f"fault {name}={v!r} must be a probability in [0, 1]")
+        if not (isinstance(self.delay_ack, (int, float)) and 0.0 <= self.delay_ack <= 60.0):
+            raise InvalidInput(f"fault delay_ack={self.delay_ack!r} must be in [0, 60] s")
+
+    @classmethod
+    def parse(cls, specs: list[str]) -> Faults:
+        """Faults from command-line words: ``nak``, ``nak:0.2``, ``delay_ack:1.5``, ``freeze``.
+
+        Raises:
+            InvalidInput: For an unknown fault or a bad value.
+        """
+        kw: dict[str, Any] = {}
+        for spec in specs:
+            name, _, value = spec.replace("-", "_").partition(":")
+            if name not in FAULTS:
+                raise InvalidInput(f"unknown fault {spec!r}; known: {', '.join(FAULTS)}")
+            if name in ("freeze", "stall"):
+                kw[name] = True
+                continue
+            try:
+                kw[name] = float(value) if value else (1.0 if name != "delay_ack" else 2.0)
+            except ValueError as exc:
+                raise InvalidInput(f"fault {spec!r}: {value!r} is not a number") from exc
+        return cls(**kw)
+
+
+@dataclass(frozen=True)
+class EmulatedThrow:
+    """A throw the emulated robot executed.
+
+    Args:
+        seq: Its sequence number.
+        values: Context then action, as received.
+        outcome: The simulator's outcome.
+        reported: Whether ``DONE`` was sent for it (False under ``drop`` or ``garbage``).
+    """
+
+    seq: int
+    values: tuple[float, ...]
+    outcome: Outcome
+    reported: bool
+
+
+@dataclass
+class _Server:
+    sock: socket.socket
+    thread: threading.Thread | None = None
+    clients: set[socket.socket] = field(default_factory=set)
+
+
+class Emulator:
+    """Serve a simulated cell over the real cell's three interfaces.
+
+    Args:
+        sim: A simulator name (``"projectile"``, ``"rim"``) or a simulator instance with
+            ``space``, ``throw``, ``bucket_view`` and ``empty_bucket``.
+        host: Address to listen on; anything but loopback needs ``allow_remote=True``.
+        port: Robot port; the camera and conveyor default to ``port + 1`` and ``port + 2``.
+            ``0`` picks three free consecutive ports.
+        camera_port: Camera port (overrides ``port + 1``).
+        conveyor_port: Conveyor port (overrides ``port + 2``).
+        seed: Seed of the simulator, the conveyor, the camera noise and the faults.
+        fps: Camera frame rate, frames/s.
+        object_period: Seconds between objects on the conveyor feed.
+        move_time: Seconds the emulated move takes between ``ACK`` and ``DONE``.
+        limits: The robot's own bounds (the simulator's space by default).
+        faults: Fault switches (all off by default).
+        noise_std: Camera sensor noise, grey levels (> 0: a real sensor never repeats a frame).
+        drift: Amplitude of the slow lighting drift (relative gain).
+        drift_period: Period of the lighting drift, s.
+        idle_timeout: Seconds of silence after which the robot drops its client (the RAPID
+            module's heartbeat time-out).
+        allow_remote: Permit a non-loopback ``host``.
+        name: The robot name sent in the handshake.
+    """
+
+    def __init__(
+        self,
+        sim: str | Any = "projectile",
+        *,
+        host: str = "127.0.0.1",
+        port: int = 0,
+        camera_port: int | None = None,
+        conveyor_port: int | None = None,
+        seed: int = 0,
+        fps: float = 30.0,
+        object_period: float = 1.0,
+        move_time: float = 0.3,
+        limits: Space | None = None,
+        faults: Faults | None = None,
+        noise_std: float = 2.0,
+        drift: float = 0.03,
+        drift_period: float = 60.0,
+        idle_timeout: float = 30.0,
+        allow_remote: bool = False,
+        name: str = "bothrow-emulator",
+    ) -> None:
+        if not is_loopback(host) and not allow_remote:
+            raise InvalidInput(
+                f"host {host!r} is not loopback; pass allow_remote=True (--allow-remote) to "
+                "serve a robot protocol on another interface"
+            )
+        check_port(port, "port")
+        for what, v, lo in (
+            ("fps", fps, 1e-3),
+            ("object_period", object_period, 1e-3),
+            ("noise_std", noise_std, 0.5),
+            ("drift_period", drift_period, 1e-3),
+            ("idle_timeout", idle_timeout, 1e-3),
+        ):
+            if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= lo):
+                raise InvalidInput(f"{what}={v!r} must be a number >= {lo}")
+        if not (isinstance(move_time, (int, float)) and 0 <= move_time <= 60):
+            raise InvalidInput(f"move_time={move_time!r} must be in [0, 60] s")
+        if not 0 <= drift < 1:
+            raise InvalidInput(f"drift={drift!r} must be in [0, 1)")
+        self.host = host
+        self.seed = int(seed)
+        if isinstance(sim, str):
+            from bothrow.cell.registry import load_sim
+
+            factory = load_sim(sim)
+            self.sim = factory(seed=self.seed)
+            self._feed_sim: Any = factory(seed=self.seed + 1)
+            self.sim_name = sim
+        else:
+            self.sim = sim
+            self._feed_sim = None
+            self.sim_name = getattr(sim, "name", type(sim).__name__)
+        self.limits = limits or getattr(self.sim, "space", None) or paper_space()
+        self.faults = faults or Faults()
+        self.fps = float(fps)
+        self.object_period = float(object_period)
+        self.move_time = float(move_time)
+        self.noise_std = float(noise_std)
+        self.drift = float(drift)
+        self.drift_period = float(drift_period)
+        self.idle_timeout = float(idle_timeout)
+        self.name = name
+        self._ports = (port, camera_port, conveyor_port)
+        root = np.random.SeedSequence(self.seed)
+        r_feed, r_cam, r_fault = (np.random.default_rng(s) for s in root.spawn(3))
+        self._feed_rng, self._cam_rng, self._fault_rng = r_feed, r_cam, r_fault
+        self.throws: list[EmulatedThrow] = []
+        self.received: list[str] = []
+        self.published: list[tuple[int, float]] = []
+        self._sim_lock = threading.Lock()
+        self._stop = threading.Event()
+        self._frame_cond = threading.Condition()
+        self._jpeg: bytes | None = None
+        self._frame_no = 0
+        self._scene_version = 0
+        self._servers: dict[str, _Server] = {}
+        self._threads: list[threading.Thread] = []
+        self._started = False
+
+    # -- life cycle ---------------------------------------------------------------------------
+
+    @property
+    def robot_port(self) -> int:
+        """The robot protocol's port."""
+        return self._servers["robot"].sock.getsockname()[1]
+
+    @property
+    def camera_port(self) -> int:
+        """The camera stream's port."""
+        return self._servers["camera"].sock.getsockname()[1]
+
+    @property
+    def conveyor_port(self) -> int:
+        """The conveyor feed's port."""
+        return self._servers["conveyor"].sock.getsockname()[1]
+
+    @property
+    def camera_url(self) -> str:
+        """URL of the MJPEG stream, for :class:`~bothrow.cell.camera.BucketCamera`."""
+        return f"http://{self.host}:{self.camera_port}/bucket.mjpg"
+
+    @property
+    def spec(self) -> str:
+        """The ``open_cell`` spec of this emulator (``emulator:HOST:PORT``)."""
+        return f"emulator:{self.host}:{self.robot_port}"
+
+    def _bind(self, port: int) -> socket.socket:
+        sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            sock.bind((self.host, port))
+        except OSError:
+            sock.close()
+            raise
+        sock.listen(8)
+        sock.settimeout(0.1)
+        return sock
+
+    def _bind_all(self) -> list[socket.socket]:
+        port, cam, conv = self._ports
+        if port:
+            socks = [self._bind(port)]
+            try:
+                socks.append(self._bind(port + 1 if cam is None else cam))
+                socks.append(self._bind(port + 2 if conv is None else conv))
+            except OSError:
+                for s in socks:
+                    s.close()
+                raise
+            return socks
+        for _ in range(64):  # three free consecutive ports, so PORT+1 / PORT+2 hold
+            first = self._bind(0)
+            base = first.getsockname()[1]
+            socks = [first]
+            try:
+                socks.append(self._bind(base + 1 if cam is None else cam))
+                socks.append(self._bind(base + 2 if conv is None else conv))
+                return socks
+            except OSError:
+                for s in socks:
+                    s.close()
+        raise OSError("no three free consecutive ports found")
+
+    def start(self) -> Emulator:
+        """Bind the three ports and start serving; returns ``self``.
+
+        Raises:
+            OSError: If a port cannot be bound.
+        """
+        if self._started:
+            return self
+        socks = self._bind_all()
+        loops = (self._robot_loop, self._camera_loop, self._conveyor_loop)
+        for name, sock, loop in zip(("robot", "camera", "conveyor"), socks, loops, strict=True):
+            server = _Server(sock)
+            self._servers[name] = server
+            server.thread = threading.Thread(target=loop, name=f"emulator-{name}", daemon=True)
+        self._render()
+        for extra in (self._frame_loop, self._feed_loop):
+            t = threading.Thread(target=extra, name=f"emulator-{extra.__name__}", daemon=True)
+            self._threads.append(t)
+        for server in self._servers.values():
+            assert server.thread is not None
+            server.thread.start()
+        for t in self._threads:
+            t.start()
+        self._started = True
+        log.info(
+            "emulating %s: robot %s:%d, camera %s, conveyor %s:%d",
+            self.sim_name,
+            self.host,
+            self.robot_port,
+            self.camera_url,
+            self.host,
+            self.conveyor_port,
+        )
+        return self
+
+    def stop(self) -> None:
+        """Stop every thread and close every socket (idempotent)."""
+        self._stop.set()
+        with self._frame_cond:
+            self._frame_cond.notify_all()
+        for server in self._servers.values():
+            for c in list(server.clients):
+                _close(c)
+        for server in self._servers.values():
+            if server.thread is not None:
+                server.thread.join(timeout=5.0)
+            server.sock.close()
+        for t in self._threads:
+            t.join(timeout=5.0)
+        self._threads.clear()
+
+    def __enter__(self) -> Emulator:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def _accept(self, server: _Server) -> socket.socket | None:
+        try:
+            conn, _ = server.sock.accept()
+        except (TimeoutError, OSError):
+            return None
+        conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        server.clients.add(conn)
+        return conn
+
+    def _spawn(self, target: Any, *args: Any) -> None:
+        t = threading.Thread(target=target, args=args, daemon=True)
+        self._threads.append(t)
+        t.start()
+
+    # -- robot --------------------------------------------------------------------------------
+
+    def _robot_loop(self) -> None:
+        server = self._servers["robot"]
+        while not self._stop.is_set():
+            conn = self._accept(server)
+            if conn is None:
+                continue
+            try:
+                self._robot_session(LineSocket(conn))
+            except (OSError, ConnectionError) as exc:
+                log.info("robot client gone: %s", exc)
+            finally:
+                server.clients.discard(conn)
+                _close(conn)
+
+    def _robot_session(self, link: LineSocket) -> None:
+        """One client at a time, as the RAPID module serves them."""
+        idle = 0.0
+        while not self._stop.is_set():
+            try:
+                raw = link.readline(0.1)
+            except TimeoutError:
+                idle += 0.1
+                if idle >= self.idle_timeout:
+                    log.info("robot client silent for %.1f s: dropped", idle)
+                    return
+                continue
+            except ProtocolError:
+                link.send(Reply("ERR", 0, "line-too-long").line())
+                continue
+            idle = 0.0
+            self.received.append(raw.decode("ascii", "replace"))
+            try:
+                req = parse_request(raw)
+            except ProtocolError:
+                link.send(Reply("ERR", 0, "bad-request").line())
+                continue
+            if req.kind == "BYE":
+                return
+            if req.kind == "PING":
+                link.send(Reply("PONG", req.seq).line())
+            elif req.kind == "HELLO":
+                if req.seq != PROTOCOL_VERSION:
+                    link.send(Reply("ERR", 0, f"unsupported-version {req.seq}").line())
+                    return
+                link.send(Reply("HELLO", PROTOCOL_VERSION, self.name).line())
+            elif not self._throw(link, req):
+                return
+
+    def _check_limits(self, values: tuple[float, ...]) -> str | None:
+        """Why the robot refuses these values (None: in bounds); the RAPID module's check."""
+        c, a = self.limits.context, self.limits.action
+        if len(values) != c.dim + a.dim:
+            return f"arity {len(values)}"
+        names = c.names + a.names
+        lower, upper = c.lower + a.lower, c.upper + a.upper
+        for n, v, lo, hi in zip(names, values, lower, upper, strict=True):
+            if not (np.isfinite(v) and lo <= v <= hi):
+                return f"bounds {n}"
+        return None
+
+    def _throw(self, link: LineSocket, req: Request) -> bool:
+        """Serve one THROW; returns False when the connection is to be dropped."""
+        why = self._check_limits(req.values)
+        if why is not None:
+            link.send(Reply("NAK", req.seq, why).line())
+            return True
+        f = self.faults
+        if f.nak and self._fault_rng.random() < f.nak:
+            link.send(Reply("NAK", req.seq, "fault-injected").line())
+            return True
+        if f.delay_ack:
+            self._stop.wait(f.delay_ack)
+        garbage = bool(f.garbage) and self._fault_rng.random() < f.garbage
+        if garbage:
+            noise = self._fault_rng.integers(0, 256, int(self._fault_rng.integers(1, 60)))
+            link.send(bytes(noise.astype(np.uint8)).replace(b"\n", b"?") + b"\n")
+        else:
+            link.send(Reply("ACK", req.seq).line())
+        dropped = bool(f.drop) and self._fault_rng.random() < f.drop
+        d = self.limits.context.dim
+        try:
+            with self._sim_lock:
+                s = req.values[0] if d == 1 else np.asarray(req.values[:d])
+                outcome = self.sim.throw(s, np.asarray(req.values[d:]))
+                self._scene_version += 1
+        except Exception as exc:  # the simulator refused: the robot reports a failed throw
+            log.warning("simulator failed throw %d: %s", req.seq, exc)
+            if not (dropped or garbage):
+                link.send(Reply("FAIL", req.seq, "simulator-error").line())
+            return not dropped
+        self._render()
+        reported = not (dropped or garbage)
+        self.throws.append(EmulatedThrow(req.seq, req.values, outcome, reported))
+        if dropped:
+            return False
+        self._stop.wait(self.move_time)
+        if not garbage:
+            link.send(Reply("DONE", req.seq).line())
+        return True
+
+    def empty_bucket(self) -> None:
+        """Empty the simulated bucket (an operator emptying the real one)."""
+        with self._sim_lock:
+            self.sim.empty_bucket()
+            self._scene_version += 1
+        self._render()
+
+    # -- camera -------------------------------------------------------------------------------
+
+    def _render(self) -> None:
+        with self._sim_lock:
+            base = self.sim.bucket_view(rng=self._cam_rng)
+        self._base = np.asarray(base, dtype=np.float32)
+        h, w = self._base.shape[:2]
+        if getattr(self, "_bank", None) is None or self._bank.shape[:2] != (h + 64, w + 64):
+            bank_rng = np.random.default_rng(self.seed + 0xCA)
+            self._bank = bank_rng.standard_normal((h + 64, w + 64, 3), dtype=np.float32)
+
+    def _frame(self, t: float) -> bytes:
+        h, w = self._base.shape[:2]
+        oy, ox = (int(v) for v in self._cam_rng.integers(0, 64, 2))
+        gain = 1.0 + self.drift * np.sin(2.0 * np.pi * t / self.drift_period)
+        img = self._base * np.float32(gain) + self._bank[oy : oy + h, ox : ox + w] * np.float32(
+            self.noise_std
+        )
+        ok, buf = cv2.imencode(
+            ".jpg", np.clip(img, 0, 255).astype(np.uint8), [cv2.IMWRITE_JPEG_QUALITY, 92]
+        )
+        if not ok:  # pragma: no cover
+            raise RuntimeError("JPEG encoding failed")
+        return buf.tobytes()
+
+    def _frame_loop(self) -> None:
+        period = 1.0 / self.fps
+        t0 = time.monotonic()
+        next_t = t0
+        while not self._stop.is_set():
+            f = self.faults
+            if not f.stall:
+                jpeg = (
+                    self._jpeg
+                    if (f.freeze and self._jpeg is not None)
+                    else self._frame(time.monotonic() - t0)
+                )
+                with self._frame_cond:
+                    self._jpeg = jpeg
+                    self._frame_no += 1
+                    self._frame_cond.notify_all()
+            next_t += period
+            self._stop.wait(max(next_t - time.monotonic(), 0.0))
+
+    def _camera_loop(self) -> None:
+        server = self._servers["camera"]
+        while not self._stop.is_set():
+            conn = self._accept(server)
+            if conn is not None:
+                self._spawn(self._camera_client, server, conn)
+
+    def _camera_client(self, server: _Server, conn: socket.socket) -> None:
+        try:
+            link = LineSocket(conn, 8192)
+            request = link.readline(2.0).decode("latin-1").split()
+            while link.readline(2.0).strip():  # headers
+                pass
+            path = request[1] if len(request) >= 2 and request[0] == "GET" else ""
+            if path.startswith("/bucket.mjpg"):
+                conn.sendall(
+                    b"HTTP/1.0 200 OK\r\nCache-Control: no-cache\r\nConnection: close\r\n"
+                    b"Content-Type: multipart/x-mixed-replace; boundary=frame\r\n\r\n"
+                )
+                seen = 0
+                while not self._stop.is_set():
+                    with self._frame_cond:
+                        while self._frame_no == seen and not self._stop.is_set():
+                            self._frame_cond.wait(0.5)
+                        seen, jpeg = self._frame_no, self._jpeg
+                    if self._stop.is_set() or jpeg is None:
+                        break
+                    conn.settimeout(2.0)
+                    conn.sendall(
+                        b"--frame\r\nContent-Type: image/jpeg\r\nContent-Length: %d\r\n\r\n"
+                        % len(jpeg)
+                        + jpeg
+                        + b"\r\n"
+                    )
+            elif path.startswith("/bucket.jpg"):
+                with self._frame_cond:
+                    jpeg = self._jpeg or b""
+                conn.sendall(
+                    b"HTTP/1.0 200 OK\r\nContent-Type: image/jpeg\r\nContent-Length: %d\r\n\r\n"
+                    % len(jpeg)
+                    + jpeg
+                )
+            else:
+                conn.sendall(b"HTTP/1.0 404 Not Found\r\nContent-Length: 0\r\n\r\n")
+        except (OSError, ConnectionError, TimeoutError, ProtocolError) as exc:
+            log.debug("camera client gone: %s", exc)
+        finally:
+            server.clients.discard(conn)
+            _close(conn)
+
+    # -- conveyor -----------------------------------------------------------------------------
+
+    def _conveyor_loop(self) -> None:
+        server = self._servers["conveyor"]
+        while not self._stop.is_set():
+            self._accept(server)
+
+    def _next_context(self) -> Any:
+        if self._feed_sim is not None:
+            return self._feed_sim.next_object()
+        return self.limits.context.sample(self._feed_rng)
+
+    def _feed_loop(self) -> None:
+        server = self._servers["conveyor"]
+        oid = 0
+        next_t = time.monotonic() + self.object_period
+        while not self._stop.wait(max(next_t - time.monotonic(), 0.0)):
+            next_t += self.object_period
+            if not server.clients:
+                continue  # objects pass unseen while nobody listens
+            oid += 1
+            s = self._next_context()
+            line = format_message(oid, s, time.time()).encode("ascii")
+            self.published.append((oid, float(np.atleast_1d(s)[0])))
+            for c in list(server.clients):
+                try:
+                    c.settimeout(1.0)
+                    c.sendall(line)
+                except OSError:
+                    server.clients.discard(c)
+                    _close(c)
+
+
+def _close(sock: socket.socket) -> None:
+    try:
+        sock.shutdown(socket.SHUT_RDWR)
+    except OSError:
+        pass
+    sock.close()

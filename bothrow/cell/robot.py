@@ -1,0 +1,382 @@
+"""The robot adapter: a client for the RAPID throw server shipped in ``bothrow/cell/rapid/``.
+
+The client is the first of two bound checks (the RAPID module is the second): every context and
+action is validated against the spaces *before* a byte is sent, and the values the robot will
+parse are validated again after formatting. A throw is reported only once the robot has
+acknowledged (``ACK``) and completed (``DONE``) it; anything else raises a
+:class:`RobotError` subclass, so the caller never records it as thrown.
+"""
+
+from __future__ import annotations
+
+import logging
+import socket
+import time
+from dataclasses import dataclass
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from bothrow.cell._net import LineSocket, check_port
+from bothrow.cell.protocol import (
+    MAX_SEQ,
+    PROTOCOL_VERSION,
+    Reply,
+    Request,
+    parse_reply,
+    parse_request,
+)
+from bothrow.errors import HardwareError, InvalidInput, ProtocolError
+from bothrow.space import Space, paper_space
+
+__all__ = [
+    "AbbRobot",
+    "Robot",
+    "RobotError",
+    "RobotUnavailable",
+    "ThrowFailed",
+    "ThrowRejected",
+    "ThrowReport",
+    "ThrowUnconfirmed",
+]
+
+log = logging.getLogger(__name__)
+
+
+class RobotError(HardwareError):
+    """The robot did not execute a throw as asked (base of the robot's errors).
+
+    Attributes:
+        seq: The sequence number of the throw concerned (``None`` when no throw was sent).
+        executed: ``False`` when the robot certainly did not throw, ``None`` when nobody knows.
+    """
+
+    executed: bool | None = None
+
+    def __init__(self, message: str, seq: int | None = None) -> None:
+        super().__init__(message)
+        self.seq = seq
+
+
+class RobotUnavailable(RobotError):
+    """No connection to the robot could be made (after the configured retries)."""
+
+    executed = False
+
+
+class ThrowRejected(RobotError):
+    """The robot refused the throw (``NAK``): it did not move."""
+
+    executed = False
+
+
+class ThrowFailed(RobotError):
+    """The robot accepted the throw but reported a failure (``FAIL``); it returned to safe pose."""
+
+
+class ThrowUnconfirmed(RobotError):
+    """No ``ACK`` or ``DONE`` arrived in time, or the connection broke mid-throw.
+
+    The object may or may not have been thrown; the throw must not be recorded.
+    """
+
+
+@dataclass(frozen=True)
+class ThrowReport:
+    """A throw the robot acknowledged and completed.
+
+    Args:
+        seq: Its sequence number.
+        values: The values the robot received (context then action), SI units.
+        ack_seconds: Time from sending to ``ACK``, s.
+        done_seconds: Time from sending to ``DONE``, s.
+    """
+
+    seq: int
+    values: tuple[float, ...]
+    ack_seconds: float
+    done_seconds: float
+
+
+@runtime_checkable
+class Robot(Protocol):
+    """What a cell needs from a robot: execute one validated throw, or raise."""
+
+    def throw(self, context: Any, action: Any) -> ThrowReport:
+        """Execute one throw; raise :class:`RobotError` unless it was acknowledged and done."""
+        ...
+
+    def close(self) -> None:
+        """Release the connection."""
+        ...
+
+
+class AbbRobot:
+    """Client of the bothrow RAPID throw server on an ABB IRC5 controller (or the emulator).
+
+    Args:
+        host: The controller's address.
+        port: Its throw server's TCP port.
+        space: Context and action spaces every throw is validated against (paper preset).
+        connect_timeout: Seconds to wait for a TCP connection and the ``HELLO`` answer.
+        ack_timeout: Seconds to wait for ``ACK``/``NAK`` after sending a throw.
+        done_timeout: Seconds to wait for ``DONE``/``FAIL`` after the ``ACK``.
+        ping_timeout: Seconds to wait for ``PONG``.
+        retries: Connection attempts before :class:`RobotUnavailable` is raised.
+        backoff: First wait between attempts, s; it doubles up to ``max_backoff``.
+        max_backoff: Longest wait between attempts, s.
+        heartbeat: Before a throw on a link idle for this many seconds, a ``PING`` checks it
+            (a dead link is then re-opened before the throw is sent, not after).
+
+    Example:
+        >>> robot = AbbRobot("127.0.0.1", 5500)  # connects lazily, on the first call
+        >>> robot.throw(0.3, [0.08, 0.07, 0.06])
+        Traceback (most recent call last):
+        ...
+        bothrow.errors.InvalidInput: context s=0.3 m is outside its bounds [-0.2, 0.2] m
+    """
+
+    def __init__(
+        self,
+        host: str,
+        port: int,
+        space: Space | None = None,
+        *,
+        connect_timeout: float = 2.0,
+        ack_timeout: float = 1.0,
+        done_timeout: float = 5.0,
+        ping_timeout: float = 1.0,
+        retries: int = 3,
+        backoff: float = 0.1,
+        max_backoff: float = 2.0,
+        heartbeat: float = 5.0,
+    ) -> None:
+        self.host = str(host)
+        self.port = check_port(port, "robot port")
+        self.space = space or paper_space()
+        for name, v in (
+            ("connect_timeout", connect_timeout),
+            ("ack_timeout", ack_timeout),
+            ("done_timeout", done_timeout),
+            ("ping_timeout", ping_timeout),
+            ("max_backoff", max_backoff),
+            ("heartbeat", heartbeat),
+        ):
+            if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
+                raise InvalidInput(f"{name}={v!r} must be a positive number of seconds")
+        if not (isinstance(backoff, (int, float)) and np.isfinite(backoff) and backoff >= 0):
+            raise InvalidInput(f"backoff={backoff!r} must be a number of seconds >= 0")
+        if isinstance(retries, bool) or not isinstance(retries, int) or retries < 1:
+            raise InvalidInput(f"retries={retries!r} must be an integer >= 1")
+        self.connect_timeout = float(connect_timeout)
+        self.ack_timeout = float(ack_timeout)
+        self.done_timeout = float(done_timeout)
+        self.ping_timeout = float(ping_timeout)
+        self.retries = retries
+        self.backoff = float(backoff)
+        self.max_backoff = float(max_backoff)
+        self.heartbeat = float(heartbeat)
+        self.robot_name: str | None = None
+        self._link: LineSocket | None = None
+        self._last_io = 0.0
+        self._seq = 0
+        self._token = 0
+
+    # -- connection ---------------------------------------------------------------------------
+
+    @property
+    def connected(self) -> bool:
+        """Whether a connection is open (it may still turn out dead)."""
+        return self._link is not None
+
+    def connect(self) -> None:
+        """Open the connection and shake hands, retrying with exponential back-off.
+
+        Raises:
+            RobotUnavailable: If every attempt failed.
+            ProtocolError: If the robot speaks another protocol version.
+        """
+        if self._link is not None:
+            return
+        wait = self.backoff
+        last: Exception | None = None
+        for attempt in range(1, self.retries + 1):
+            try:
+                self._open()
+                return
+            except ProtocolError:
+                raise
+            except (OSError, TimeoutError, ConnectionError) as exc:
+                last = exc
+                log.info("robot %s:%d attempt %d failed: %s", self.host, self.port, attempt, exc)
+                if attempt < self.retries:
+                    time.sleep(wait)
+                    wait = min(2.0 * wait, self.max_backoff) if wait > 0 else 0.0
+        raise RobotUnavailable(
+            f"robot at {self.host}:{self.port} unreachable after {self.retries} attempts: {last}"
+        )
+
+    def _open(self) -> None:
+        sock = socket.create_connection((self.host, self.port), timeout=self.connect_timeout)
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        link = LineSocket(sock)
+        try:
+            link.send(Request("HELLO", PROTOCOL_VERSION).line(), self.connect_timeout)
+            reply = parse_reply(link.readline(self.connect_timeout))
+        except BaseException:
+            link.close()
+            raise
+        if reply.kind != "HELLO" or reply.seq != PROTOCOL_VERSION:
+            link.close()
+            raise ProtocolError(
+                f"robot at {self.host}:{self.port} answered {reply.line().strip()!r} to "
+                f"HELLO {PROTOCOL_VERSION}: protocol version {PROTOCOL_VERSION} not supported"
+            )
+        self.robot_name = reply.text
+        self._link = link
+        self._last_io = time.monotonic()
+        log.info("connected to robot %r at %s:%d", reply.text, self.host, self.port)
+
+    def close(self) -> None:
+        """Say ``BYE`` and close the connection (never raises)."""
+        if self._link is None:
+            return
+        try:
+            self._link.send(Request("BYE").line(), 0.5)
+        except OSError:
+            pass
+        self._drop()
+
+    def _drop(self) -> None:
+        if self._link is not None:
+            self._link.close()
+            self._link = None
+
+    def __enter__(self) -> AbbRobot:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- messages -----------------------------------------------------------------------------
+
+    def _read(self, timeout: float) -> Reply:
+        assert self._link is not None
+        reply = parse_reply(self._link.readline(timeout))
+        self._last_io = time.monotonic()
+        return reply
+
+    def ping(self) -> float:
+        """Send a heartbeat and wait for its ``PONG``; returns the round trip, s.
+
+        Raises:
+            RobotUnavailable: If no connection can be made.
+            RobotError: If no ``PONG`` arrives in time (the connection is then closed).
+            ProtocolError: If the robot answers something else.
+        """
+        self.connect()
+        assert self._link is not None
+        self._token = self._token % MAX_SEQ + 1
+        t0 = time.monotonic()
+        try:
+            self._link.send(Request("PING", self._token).line(), self.ping_timeout)
+            reply = self._read(self.ping_timeout)
+        except (OSError, TimeoutError, ConnectionError) as exc:
+            self._drop()
+            raise RobotError(f"no PONG from robot within {self.ping_timeout} s: {exc}") from exc
+        except ProtocolError:
+            self._drop()
+            raise
+        if reply.kind != "PONG" or reply.seq != self._token:
+            self._drop()
+            raise ProtocolError(f"robot answered {reply.line().strip()!r} to PING {self._token}")
+        return time.monotonic() - t0
+
+    def encode(self, context: Any, action: Any) -> Request:
+        """Validate a throw and build its request, without sending anything.
+
+        The formatted values are parsed back and validated again, so what leaves the client is
+        exactly what was checked.
+
+        Raises:
+            InvalidInput: If the context or action is outside its box, NaN, infinite, of the
+                wrong shape or not numeric.
+        """
+        s = self.space.context.validate(context)
+        a = self.space.action.validate(action)
+        probe = Request("THROW", 1, tuple(float(v) for v in np.concatenate([s, a])))
+        try:
+            sent = parse_request(probe.line()).values
+        except ProtocolError as exc:  # pragma: no cover - validated values always format
+            raise InvalidInput(f"throw {probe.values} cannot be written: {exc}") from exc
+        d = self.space.context.dim
+        self.space.context.validate(sent[:d])
+        self.space.action.validate(sent[d:])
+        return Request("THROW", 0, sent)
+
+    def throw(self, context: Any, action: Any) -> ThrowReport:
+        """Execute one throw and wait until the robot reports it done.
+
+        Args:
+            context: The object's context ``s`` (its lateral position, m).
+            action: ``(t, y, z)``: s, m, m.
+
+        Returns:
+            The robot's report of the completed throw.
+
+        Raises:
+            InvalidInput: Before anything is sent, for an invalid context or action.
+            RobotUnavailable: If the robot cannot be reached (nothing was sent).
+            ThrowRejected: On ``NAK`` (the robot did not move).
+            ThrowFailed: On ``FAIL``.
+            ThrowUnconfirmed: If ``ACK`` or ``DONE`` did not arrive in time or the link broke.
+            ProtocolError: If the robot answered out of protocol (the link is then re-opened
+                on the next call).
+        """
+        probe = self.encode(context, action)
+        self.connect()
+        if time.monotonic() - self._last_io > self.heartbeat:
+            try:
+                self.ping()
+            except RobotError:
+                log.info("robot link was dead; reconnecting before the throw")
+                self.connect()
+        assert self._link is not None
+        self._seq = self._seq % MAX_SEQ + 1
+        seq = self._seq
+        t0 = time.monotonic()
+        try:
+            self._link.send(Request("THROW", seq, probe.values).line(), self.ack_timeout)
+        except OSError as exc:
+            self._drop()
+            raise ThrowUnconfirmed(f"throw {seq}: sending failed: {exc}", seq) from exc
+        ack = self._expect(seq, ("ACK", "NAK"), self.ack_timeout, "ACK")
+        t_ack = time.monotonic() - t0
+        if ack.kind == "NAK":
+            raise ThrowRejected(f"robot refused throw {seq}: {ack.text}", seq)
+        done = self._expect(seq, ("DONE", "FAIL"), self.done_timeout, "DONE")
+        if done.kind == "FAIL":
+            raise ThrowFailed(f"robot failed throw {seq}: {done.text}", seq)
+        return ThrowReport(seq, probe.values, t_ack, time.monotonic() - t0)
+
+    def _expect(self, seq: int, kinds: tuple[str, ...], timeout: float, what: str) -> Reply:
+        deadline = time.monotonic() + timeout
+        while True:
+            try:
+                reply = self._read(max(deadline - time.monotonic(), 1e-3))
+            except (TimeoutError, ConnectionError, OSError) as exc:
+                self._drop()
+                raise ThrowUnconfirmed(f"throw {seq}: no {what} ({exc})", seq) from exc
+            except ProtocolError as exc:
+                self._drop()
+                raise ProtocolError(
+                    f"throw {seq}: robot sent garbage awaiting {what}: {exc}"
+                ) from exc
+            if reply.kind == "PONG":
+                continue  # a late heartbeat answer
+            if reply.kind in kinds and reply.seq == seq:
+                return reply
+            self._drop()
+            raise ProtocolError(
+                f"throw {seq}: robot answered {reply.line().strip()!r} awaiting {what}"
+            )

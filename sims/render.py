@@ -164,8 +164,10 @@ def _draw_stone(img: np.ndarray, view: SideView, poly: np.ndarray, alpha: float 
 
 
 def _label(img: np.ndarray, text: str, row: int = 0) -> None:
+    size = float(np.clip(img.shape[1] / 1150.0, 0.35, 0.6))
+    line = int(round(40 * size))
     cv2.putText(
-        img, text, (12, 26 + 22 * row), cv2.FONT_HERSHEY_SIMPLEX, 0.6, _TEXT, 1, cv2.LINE_AA
+        img, text, (8, line + line * row), cv2.FONT_HERSHEY_SIMPLEX, size, _TEXT, 1, cv2.LINE_AA
     )
 
 

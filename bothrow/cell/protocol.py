@@ -22,6 +22,7 @@ A line the robot cannot parse is answered ``ERR <reason>``. Both parsers raise
 from __future__ import annotations
 
 import math
+import numbers
 import re
 from dataclasses import dataclass
 
@@ -132,11 +133,9 @@ def format_number(value: float) -> str:
         >>> format_number(0.085)
         '0.085000'
     """
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        try:
-            value = float(value)  # numpy scalars
-        except (TypeError, ValueError) as exc:
-            raise ProtocolError(f"{value!r} is not a number") from exc
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ProtocolError(f"{value!r} is not a number")
+    value = float(value)
     if not math.isfinite(value):
         raise ProtocolError(f"{value!r} is not finite")
     text = f"{value:.6f}"

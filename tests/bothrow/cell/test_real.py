@@ -1,0 +1,119 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bothrow.cell.camera import DetectorConfig
+from bothrow.cell.emulator import Emulator
+from bothrow.cell.real import RealCell
+from bothrow.cell.registry import open_cell
+from bothrow.cell.robot import ThrowRejected, ThrowUnconfirmed
+from bothrow.errors import HardwareError, InvalidInput, ProtocolError
+from bothrow.types import Cell, Outcome
+
+FAST = {"settle": 0.05, "robot": {"ack_timeout": 0.5, "done_timeout": 1.0, "backoff": 0.02}}
+
+
+@pytest.fixture
+def emu():
+    with Emulator("projectile", seed=3, fps=30.0, move_time=0.02, object_period=0.01) as e:
+        yield e
+
+
+def _run(cell, emu, throws, seed):
+    from bothrow.controller import Controller
+
+    ctrl = Controller.preset("paper", seed=seed, refit_every=10)
+    results = []
+    for _ in range(throws):
+        s = cell.next_object()
+        a = ctrl.act(s)
+        r = cell.throw(s, a)
+        truth = emu.throws[-1]
+        assert truth.values[0] == pytest.approx(s, abs=5e-7)
+        results.append((r, truth.outcome))
+        ctrl.observe(s, a, r)
+    return results
+
+
+def _check_agreement(results, max_detector_errors):
+    wrong = sum(r != truth for r, truth in results)
+    assert all(r.known for r, _ in results)
+    assert wrong <= max_detector_errors, results
+    assert any(t.succeeded for _, t in results) and any(not t.succeeded for _, t in results)
+
+
+def test_real_cell_against_emulator_agrees_with_simulator(emu):
+    with open_cell(emu.spec, **FAST) as cell:
+        assert isinstance(cell, Cell) and isinstance(cell, RealCell)
+        _check_agreement(_run(cell, emu, 12, seed=0), max_detector_errors=0)
+
+
+@pytest.mark.slow
+def test_fifty_controller_throws_agree_with_simulator(emu):
+    with open_cell(emu.spec, **FAST) as cell:
+        results = _run(cell, emu, 50, seed=1)
+    wrong = sum(r != t for r, t in results)
+    print(f"50 throws: {sum(t.succeeded for _, t in results)} successes, {wrong} detector errors")
+    _check_agreement(results, max_detector_errors=1)
+
+
+def test_faults_through_the_real_cell(emu):
+    with open_cell(emu.spec, **FAST) as cell:
+        s = cell.next_object()
+        a = np.array([0.085, 0.07, 0.06])
+        emu.faults.nak = 1.0
+        with pytest.raises(ThrowRejected):
+            cell.throw(s, a)
+        emu.faults.nak = 0.0
+        emu.faults.drop = 1.0
+        with pytest.raises(ThrowUnconfirmed):
+            cell.throw(s, a)
+        emu.faults.drop = 0.0
+        emu.faults.garbage = 1.0
+        with pytest.raises(ProtocolError):
+            cell.throw(s, a)
+        emu.faults.garbage = 0.0
+        emu.faults.freeze = True
+        frozen = cell.throw(s, a)
+        emu.faults.freeze = False
+        assert frozen == Outcome.UNKNOWN and "frozen" in frozen.details["camera_error"]
+        ok = cell.throw(s, a)
+        assert ok.known and ok == emu.throws[-1].outcome
+        with pytest.raises(InvalidInput):
+            cell.throw(s, [0.085, 0.07, float("nan")])
+    # nak sent nothing; drop, garbage, freeze and the last were executed; only two reported.
+    assert [t.reported for t in emu.throws] == [False, False, True, True]
+
+
+def test_stall_after_throw_is_unknown(emu):
+    with open_cell(emu.spec, settle=0.0, detector=DetectorConfig()) as cell:
+        s = cell.next_object()
+        cell.camera.read_timeout = 0.3
+        real_throw = cell.robot.throw
+
+        def throw_then_stall(*args):
+            report = real_throw(*args)
+            emu.faults.stall = True
+            return report
+
+        cell.robot.throw = throw_then_stall
+        r = cell.throw(s, [0.085, 0.07, 0.06])
+        emu.faults.stall = False
+    assert r == Outcome.UNKNOWN and "no fresh frame" in r.details["camera_error"]
+    assert emu.throws[-1].reported
+
+
+def test_open_cell_specs(tmp_path):
+    with pytest.raises(InvalidInput, match="needs the options"):
+        open_cell("abb:127.0.0.1:5500")
+    with pytest.raises(InvalidInput, match="not one of"):
+        open_cell("emulator:nowhere")
+    with pytest.raises(HardwareError):
+        open_cell("emulator:127.0.0.1:1", robot={"retries": 1, "connect_timeout": 0.2})
+
+
+def test_evidence_images(emu, tmp_path):
+    with open_cell(emu.spec, evidence_dir=tmp_path, **FAST) as cell:
+        r = cell.throw(cell.next_object(), [0.085, 0.07, 0.06])
+    assert r.known and (tmp_path / f"throw-{r.details['seq']:07d}.png").exists()

@@ -23,8 +23,8 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 
 
-def _throws(kind: str, n: int, seed: int) -> float:
-    """Seconds for ``n`` random throws of a kind: ``rim``, ``rim-nosettle``, ``projectile``."""
+def _throws(kind: str, n: int, seed: int) -> tuple[float, float]:
+    """Wall and CPU seconds for ``n`` random throws: ``rim``, ``rim-nosettle``, ``projectile``."""
     from sims.projectile import ProjectileCell
     from sims.rim import RimCell
 
@@ -34,14 +34,14 @@ def _throws(kind: str, n: int, seed: int) -> float:
     A = cell.space.action.sample(rng, n)
     if kind == "rim-nosettle":
         draws = [cell.draw() for _ in range(n)]
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for s, a, d in zip(S, A, draws, strict=True):
             cell.run(s, a, d)
-        return time.perf_counter() - t0
-    t0 = time.perf_counter()
+        return time.perf_counter() - t0, time.process_time() - c0
+    t0, c0 = time.perf_counter(), time.process_time()
     for s, a in zip(S, A, strict=True):
         cell.throw(s, a)
-    return time.perf_counter() - t0
+    return time.perf_counter() - t0, time.process_time() - c0
 
 
 def _parallel(workers: int, n: int, seed: int) -> float:
@@ -63,15 +63,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0, help="seed of the first batch (default 0)")
     args = p.parse_args(argv)
     n = args.throws
-    print(f"rim simulator benchmark: {n} throws per batch, {args.repeats} batches, 1 core")
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(
+        f"rim simulator benchmark: {n} throws per batch, {args.repeats} batches, 1 core "
+        f"({os.cpu_count()} cores, load average {load:.1f} at the start)"
+    )
     rates = {}
     for kind in ("rim", "rim-nosettle", "projectile"):
-        secs = [_throws(kind, n, args.seed + r) for r in range(args.repeats)]
-        per = np.asarray(secs) / n
+        secs = np.asarray([_throws(kind, n, args.seed + r) for r in range(args.repeats)])
+        per, cpu = secs[:, 0] / n, secs[:, 1] / n
         rates[kind] = 1.0 / float(np.median(per))
         print(
-            f"  {kind:13s} {rates[kind]:10.1f} throws/s   median {1e3 * np.median(per):.3f} ms, "
-            f"min {1e3 * per.min():.3f} ms, max {1e3 * per.max():.3f} ms per throw"
+            f"  {kind:13s} {rates[kind]:9.1f} throws/s wall, {1.0 / np.median(cpu):9.1f} per "
+            f"CPU-second; median {1e3 * np.median(per):.3f} ms, min {1e3 * per.min():.3f} ms, "
+            f"max {1e3 * per.max():.3f} ms per throw"
         )
     print(f"  projectile / rim throughput ratio: {rates['projectile'] / rates['rim']:.0f}x")
     print(f"parallel speed-up (rim throw, {n} throws per worker, median of {args.repeats}):")

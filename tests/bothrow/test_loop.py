@@ -1,0 +1,244 @@
+import os
+import signal
+import threading
+
+import numpy as np
+import pytest
+import torch
+
+from bothrow import Controller
+from bothrow.errors import FitWarning, InvalidInput
+from bothrow.loop import Paced, Refitter, interrupt_after_throw, run
+from bothrow.store import Store
+from bothrow.table import build_table, tabulated_acquisitions
+from bothrow.types import Outcome
+from sims.projectile import ProjectileCell
+
+
+class CameraBlindEvery:
+    """A projectile cell whose camera cannot tell the outcome of every k-th throw."""
+
+    def __init__(self, cell, k):
+        self.cell, self.k, self.n = cell, k, 0
+
+    def next_object(self):
+        return self.cell.next_object()
+
+    def throw(self, s, a):
+        self.n += 1
+        r = self.cell.throw(s, a)
+        return Outcome(-1, "camera") if self.n % self.k == 0 else r
+
+
+def _paper(seed=0, refit_every=1):
+    return Controller.preset("paper", seed=seed, refit_every=refit_every)
+
+
+@pytest.fixture
+def store(tmp_path):
+    with Store(tmp_path / "t.db", space=_paper().space) as st:
+        yield st
+
+
+def test_every_throw_is_recorded_in_sequence(store):
+    ctrl = _paper(refit_every=10)
+    stats = run(
+        CameraBlindEvery(ProjectileCell(seed=1), 7),
+        ctrl,
+        store,
+        throws=30,
+        background=False,
+        table=False,
+        config={"cell": "test"},
+    )
+    recs = store.throws(stats.run_id)
+    assert [r.seq for r in recs] == list(range(1, 31))
+    assert stats.throws == 30 and stats.stopped == "budget"
+    assert stats.unknown == 4 and stats.successes + stats.misses == 26
+    assert sum(r.outcome == -1 for r in recs) == 4
+    assert ctrl.n_observations == 26 and ctrl.n_unknown == 4  # unknowns are not trained on
+    assert stats.refits == 2 and stats.model_n == 20
+    # Before the first model: no prediction; afterwards, the model's prediction of each action.
+    assert all(r.p_success is None and r.model_n == 0 for r in recs[:11])
+    assert all(0.0 <= r.p_success <= 1.0 and r.model_n >= 10 for r in recs[12:])
+    assert all(r.decision_s >= 0 for r in recs)
+    assert store.run(stats.run_id).config == {"cell": "test"}
+
+
+def test_resume_continues_sequence_and_learning(store):
+    ctrl = _paper(refit_every=5)
+    first = run(ProjectileCell(seed=2), ctrl, store, throws=15, background=False, table=False)
+    again = _paper(seed=1, refit_every=5)
+    store.warm_start(again, first.run_id)
+    assert again.n_observations == 15 and again.model.is_fitted
+    second = run(
+        ProjectileCell(seed=3),
+        again,
+        store,
+        throws=10,
+        run_id=first.run_id,
+        background=False,
+        table=False,
+    )
+    assert second.first_seq == 16 and second.last_seq == 25
+    assert [r.seq for r in store.throws(first.run_id)] == list(range(1, 26))
+    # The resumed run's first decision already used the model trained on the stored throws.
+    assert store.throws(first.run_id)[15].model_n == 15
+
+
+def test_failed_refit_keeps_last_good_model_and_loop_goes_on(store):
+    ctrl = _paper(refit_every=5)
+    run(ProjectileCell(seed=4), ctrl, store, throws=10, background=False, table=False)
+    good = ctrl.model
+    assert good.is_fitted
+    # A NaN weight penalty makes the next fit's loss NaN: a real numerical failure.
+    good.alpha = float("nan")
+    with pytest.warns(FitWarning, match="keeping the last good model"):
+        stats = run(ProjectileCell(seed=5), ctrl, store, throws=10, background=False, table=False)
+    assert stats.failed_refits == 2 and stats.throws == 10 and stats.stopped == "budget"
+    assert ctrl.model is good
+    recs = store.throws(stats.run_id)
+    assert all(r.p_success is not None for r in recs)
+
+
+def test_background_refit_never_delays_a_throw(store):
+    ctrl = _paper(refit_every=1)
+    stats = run(ProjectileCell(seed=6), ctrl, store, throws=60, table=False, wait_at_end=True)
+    recs = store.throws(stats.run_id)
+    # The loop kept throwing while the first fit (requested after throw 1) ran.
+    assert sum(r.model_n == 0 for r in recs) > 5
+    assert stats.refits >= 1 and ctrl.model.is_fitted
+    assert stats.model_n == 60  # wait_at_end installed a model fitted on every throw
+
+
+def test_stop_event_ends_after_the_current_throw(store):
+    stop = threading.Event()
+
+    def progress(stats, rec):
+        if rec.seq == 5:
+            stop.set()
+
+    stats = run(
+        ProjectileCell(seed=7),
+        _paper(),
+        store,
+        throws=50,
+        stop=stop,
+        progress=progress,
+        table=False,
+    )
+    assert stats.stopped == "interrupted" and stats.throws == 5
+    assert store.n_throws(stats.run_id) == 5
+
+
+def test_sigint_stops_cleanly_after_the_current_throw(store):
+    stop = threading.Event()
+
+    def progress(stats, rec):
+        if rec.seq == 3:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    with interrupt_after_throw(stop):
+        stats = run(
+            ProjectileCell(seed=8),
+            _paper(refit_every=0),
+            store,
+            throws=50,
+            stop=stop,
+            progress=progress,
+        )
+    assert stats.stopped == "interrupted" and store.n_throws(stats.run_id) == 3
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_bad_budget(store):
+    with pytest.raises(InvalidInput, match="throws=-1"):
+        run(ProjectileCell(seed=0), _paper(), store, throws=-1)
+    with pytest.raises(InvalidInput, match="pace"):
+        Paced(ProjectileCell(seed=0), -1.0)
+
+
+def _trained(seed=0, n=120):
+    ctrl = _paper(seed=seed, refit_every=0)
+    cell = ProjectileCell(seed=seed)
+    for _ in range(n):
+        s = cell.next_object()
+        a = ctrl.act(s)
+        ctrl.observe(s, a, cell.throw(s, a))
+    ctrl.refit()
+    return ctrl, cell
+
+
+def test_table_matches_direct_optimisation_where_used():
+    ctrl, _ = _trained()
+    rng = np.random.default_rng(0)
+    table = build_table(ctrl.model, tabulated_acquisitions(ctrl), 1, 3, rng, size=21)
+    assert table is not None and table.model is ctrl.model
+    entry = next(iter(table.entries.values()))
+    assert entry.coverage > 0.5 and entry.max_error <= 0.01
+    # At a node the lookup is the node's action; between nodes it interpolates.
+    np.testing.assert_allclose(table.lookup(ctrl.greedy, [0.25]), entry.actions[5], atol=1e-12)
+    ctrl.attach_table(table)
+    S = np.random.default_rng(1).uniform(-0.2, 0.2, 20)
+    A_table = np.array([ctrl.best(s) for s in S])
+    covered = [table.lookup(ctrl.greedy, ctrl.space.context.to_unit(s)) is not None for s in S]
+    ctrl.attach_table(None)
+    A_direct = ctrl.best_many(S)
+    p_table = ctrl.success_probability(S, A_table)
+    p_direct = ctrl.success_probability(S, A_direct)
+    gap = (p_direct - p_table)[np.array(covered)]
+    assert gap.size and gap.max() <= 0.02  # the 0.01 tolerance plus the restarts' own spread
+
+
+def test_table_falls_back_where_interpolation_is_not_exact():
+    ctrl, _ = _trained(seed=1)
+    table = build_table(
+        ctrl.model, [ctrl.greedy], 1, 3, np.random.default_rng(0), size=5, tolerance=0.0
+    )
+    entry = next(iter(table.entries.values())) if table else None
+    if table is None:
+        return  # nothing passed a zero tolerance: the controller optimises directly
+    bad = int(np.flatnonzero(~entry.ok)[0]) if (~entry.ok).any() else None
+    if bad is not None:
+        assert table.lookup(ctrl.greedy, [(bad + 0.5) / 4]) is None
+    # Epsilon-greedy keeps its exploration rate with a table.
+    ctrl.attach_table(table)
+    rng = np.random.default_rng(2)
+    explored = sum(table.choose(ctrl.acquisition, [0.5], rng) is not None for _ in range(20))
+    assert explored == 20
+
+
+def test_table_refuses_bad_settings_and_other_models():
+    ctrl, _ = _trained(seed=2, n=40)
+    rng = np.random.default_rng(0)
+    with pytest.raises(InvalidInput, match="size"):
+        build_table(ctrl.model, [ctrl.greedy], 1, 3, rng, size=2)
+    with pytest.raises(InvalidInput, match="not deterministic"):
+        build_table(ctrl.model, [ctrl.acquisition], 1, 3, rng, size=5)
+    assert build_table(ctrl.model, [ctrl.greedy], 2, 3, rng) is None
+    table = build_table(ctrl.model, [ctrl.greedy], 1, 3, rng, size=5, tolerance=1.0)
+    other, _ = _trained(seed=3, n=40)
+    with pytest.raises(InvalidInput, match="another model"):
+        other.attach_table(table)
+    # A model swapped in later is never decided with the old model's table.
+    ctrl.attach_table(table)
+    ctrl.install(other.model)
+    assert ctrl.table is None
+
+
+def test_refitter_background_installs_newest_model():
+    ctrl, cell = _trained(seed=4, n=30)
+    ref = Refitter(ctrl, seed=0, table=True, table_size=5, tolerance=1.0)
+    old = ctrl.model
+    ref.request()
+    for _ in range(10):  # more data and more requests while the fit runs: merged into one
+        s = cell.next_object()
+        a = ctrl.space.action.sample(np.random.default_rng(0))
+        ctrl.observe(s, a, cell.throw(s, a), refit=False)
+        ref.request()
+    assert ref.wait(timeout=120)
+    assert ctrl.model is not old and ref.installed.n == 40
+    assert ctrl.table is not None and ctrl.table.model is ctrl.model
+    assert ref.fits <= 3
+    with torch.no_grad():
+        assert ctrl.model.probability(torch.full((1, 4), 0.5)).shape == (1,)

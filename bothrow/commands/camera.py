@@ -1,0 +1,72 @@
+"""``bothrow camera``: calibrate the bucket camera's detector, or save a snapshot."""
+
+from __future__ import annotations
+
+import argparse
+
+__all__ = ["register"]
+
+
+def _roi(text: str) -> tuple[int, int, int, int]:
+    parts = text.split(",")
+    if len(parts) != 4 or not all(p.strip().isdigit() for p in parts):
+        raise argparse.ArgumentTypeError(f"--roi {text!r} is not X,Y,W,H (four integers)")
+    x, y, w, h = (int(p) for p in parts)
+    return x, y, w, h
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``camera`` subcommand."""
+    p = sub.add_parser("camera", help="calibrate the bucket camera or take a snapshot")
+    verbs = p.add_subparsers(dest="verb", metavar="VERB")
+    cal = verbs.add_parser(
+        "calibrate",
+        help="measure the sensor noise on the empty, static bucket and save detector settings",
+    )
+    cal.add_argument("--source", required=True, help="device index, video file or stream URL")
+    cal.add_argument("--out", required=True, help="settings file to write (JSON)")
+    cal.add_argument("--roi", type=_roi, default=None, help="bucket region X,Y,W,H in pixels")
+    cal.add_argument("--frames", type=int, default=12, help="frames to measure (>= 6)")
+    cal.add_argument(
+        "--min-area", type=float, default=150.0, help="smallest object blob, square pixels"
+    )
+    cal.add_argument("--margin", type=float, default=3.0, help="threshold / noise level")
+    cal.add_argument("--snapshot", default=None, help="also save the first frame (PNG)")
+    cal.set_defaults(func=_calibrate)
+    snap = verbs.add_parser("snapshot", help="save one frame (to choose the ROI)")
+    snap.add_argument("--source", required=True, help="device index, video file or stream URL")
+    snap.add_argument("--out", required=True, help="image file to write (PNG)")
+    snap.set_defaults(func=_snapshot)
+    p.set_defaults(func=lambda args: p.print_help() or 2)
+
+
+def _calibrate(args: argparse.Namespace) -> int:
+    import cv2
+
+    from bothrow.cell.camera import BucketCamera, calibrate
+
+    with BucketCamera(args.source) as cam:
+        frames = cam.frames(args.frames)
+    cfg = calibrate(frames, args.roi, min_area=args.min_area, margin=args.margin)
+    path = cfg.save(args.out)
+    if args.snapshot:
+        cv2.imwrite(args.snapshot, frames[0])
+    print(
+        f"noise level {cfg.noise_level:.1f}, threshold {cfg.threshold:.1f} grey levels, "
+        f"min area {cfg.min_area:.0f} px^2, roi {cfg.roi}: saved to {path}"
+    )
+    return 0
+
+
+def _snapshot(args: argparse.Namespace) -> int:
+    import cv2
+
+    from bothrow.cell.camera import BucketCamera
+    from bothrow.errors import InvalidInput
+
+    with BucketCamera(args.source) as cam:
+        (frame,) = cam.frames(1)
+    if not cv2.imwrite(args.out, frame):
+        raise InvalidInput(f"cannot write {args.out!r}")
+    print(f"{frame.shape[1]}x{frame.shape[0]} frame saved to {args.out}")
+    return 0

@@ -498,6 +498,7 @@ class RimCell:
         draw: ThrowDraw,
         *,
         settle: bool = False,
+        follow: bool = False,
         record: bool = False,
         record_every: float = 0.0,
     ) -> tuple[Outcome, ThrowTrace | None]:
@@ -508,6 +509,8 @@ class RimCell:
             action: ``(t, y, z)``: open command time (s), displacements (m).
             draw: The stone, delay and disturbance (:meth:`draw`).
             settle: Simulate a stone that is in until it rests, for its rest pose.
+            follow: Simulate every stone until it rests or the time limit, whatever the
+                outcome (for pictures; the outcome is the same).
             record: Also return a :class:`ThrowTrace` from the trigger to the end.
             record_every: Interval between recorded poses, s (``0``: every step).
 
@@ -579,6 +582,8 @@ class RimCell:
         still = 0
         entered = False
         decided: bool | None = None
+        rim = 0
+        was_in = False
         rim_plane_x: float | None = None
         px, ph = x0, h0
         at_rest = False
@@ -611,47 +616,48 @@ class RimCell:
                 if still >= still_checks:
                     at_rest = True
                     if decided is None:
-                        decided = inside
+                        decided, rim, was_in = inside, self._rim.count, entered
                     break
             else:
                 still = 0
             if decided is not None:
                 continue
+            verdict: bool | None = None
             reach = h + (0.5 * mass * v2 + 0.5 * inertia * w * w) / (mass * g)
             if reach < bound and h < rim_h:
                 if inside:
-                    decided = True
-                    if not settle:
-                        break
+                    verdict = True
                 elif x < near_out or x > far_out:
-                    decided = False
+                    verdict = False
+            if verdict is None and (
+                (reach < guard_h and -belt_edge < x < belt_edge)
+                or (x - radius > far_out and vx >= 0.0)
+                or (x + radius < belt_back and vx <= 0.0)
+            ):
+                verdict = False
+            if verdict is not None:
+                decided, rim, was_in = verdict, self._rim.count, entered
+                if not (follow or (verdict and settle)):
                     break
-            if reach < guard_h and -belt_edge < x < belt_edge:
-                decided = False
-                break
-            if (x - radius > far_out and vx >= 0.0) or (x + radius < belt_back and vx <= 0.0):
-                decided = False
-                break
         if every:
             _record(rec_t, rec_p, rec_a, rec_g, t_rel + steps * dt, body, grip)
         x, h = body.position
         if decided is None:
-            decided = near_in < x < far_in and h < rim_h
+            decided, rim, was_in = near_in < x < far_in and h < rim_h, self._rim.count, entered
             logger.debug("throw reached the %.1f s time limit at x=%.3f h=%.3f", c.time_limit, x, h)
         world.remove(body, stone)
         if c.gripper_contact:
             world.remove(grip, self._palm)
 
-        rim = self._rim.count
         if decided:
             reason = "rim-in" if rim else "direct"
         elif rim:
             reason = "rim-out"
-        elif entered:
+        elif was_in:
             reason = "bounced-out"
         else:
             reason = "short" if x < 0.5 * (near_in + far_in) else "long"
-        rested = at_rest or (decided and settle)
+        rested = at_rest or (decided and (settle or follow))
         details = {
             "rim_contacts": rim,
             "palm_contacts": self._rim.palm,
@@ -661,7 +667,7 @@ class RimCell:
             "stone_vertices": [list(v) for v in verts],
             "delay": draw.delay,
             "rim_plane_x": rim_plane_x,
-            "entered": entered,
+            "entered": was_in,
             "release": (x0, h0, vx0, vh0),
             "friction": draw.friction,
             "restitution": draw.restitution,

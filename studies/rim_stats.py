@@ -125,23 +125,24 @@ def make_figures(rows: list[dict[str, Any]], seed: int, folder: Path) -> dict[st
             if row["reason"] != kind:
                 continue
             s, a, draw = sample_throw(cell, seed, row["i"])
-            r, trace = cell.run(s, a, draw, settle=True, record=True)
+            r, trace = cell.run(s, a, draw, follow=True, record=True)
             # a clear example: one rim contact for the rim kinds, in the frame
             if kind != "direct" and r.details["rim_contacts"] != 1:
                 continue
-            if trace is None or trace.time[-1] - trace.release_time > 1.5:
+            if trace is None or not -0.2 < trace.stone[-1, 0] < 0.58:
                 continue
             picked[kind] = row["i"]
             caption = (
                 f"{kind}: s = {s:+.3f} m, t = {1e3 * a[0]:.0f} ms, y = {1e2 * a[1]:.1f} cm, "
                 f"z = {1e2 * a[2]:.1f} cm, delay = {1e3 * draw.delay:.1f} ms"
             )
-            img = render.render_strobe(trace, cell.config, every=0.015, caption=caption)
+            view = render.SideView(x_max=0.6)
+            img = render.render_strobe(trace, cell.config, every=0.015, view=view, caption=caption)
             import cv2
 
             cv2.imwrite(str(folder / f"{kind}.png"), img, [cv2.IMWRITE_PNG_COMPRESSION, 9])
             if kind == "rim-in":
-                view = render.SideView(scale=500.0)
+                view = render.SideView(x_max=0.6, scale=500.0)
                 frames = render.render_frames(
                     trace, cell.config, fps=20, slow_motion=4.0, view=view, caption=kind
                 )

@@ -87,3 +87,18 @@ def test_bucket_view_draws_the_stones_in_the_bucket():
     assert full.shape == empty.shape and not np.array_equal(full, empty)
     cell.empty_bucket()
     assert np.array_equal(cell.bucket_view(rng=np.random.default_rng(0)), empty)
+
+
+def test_following_a_throw_does_not_change_its_outcome():
+    cell = RimCell(seed=2)
+    rng = np.random.default_rng(2)
+    longer = 0
+    for _ in range(40):
+        s, a, draw = cell.next_object(), cell.space.action.sample(rng), cell.draw()
+        r1, _ = cell.run(s, a, draw)
+        r2, _ = cell.run(s, a, draw, follow=True)
+        assert (r1.code, r1.reason) == (r2.code, r2.reason)
+        assert r1.details["rim_contacts"] == r2.details["rim_contacts"]
+        assert r2.details["rest_x"] is not None
+        longer += r2.details["steps"] > r1.details["steps"]
+    assert longer > 0

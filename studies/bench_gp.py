@@ -1,0 +1,115 @@
+"""Benchmark: GP refit time against the number of throws, and the cost of one decision.
+
+Prints, on the projectile simulator's paper space:
+
+* GP classifier fit time at 50, 300, 1,000 and 10,000 throws: a fit from the prior (cold) and
+  the warm-started refit after one more throw (what the sequential protocol pays per throw);
+* one decision (``act`` and ``best``) for each acquisition, p50 and p99 over repeated calls on
+  a GP fitted to 300 throws, and the paper's decision (MLP, greedy from 20 random L-BFGS-B
+  starts) in the same run, with the ratios.
+
+Nothing is asserted; run it on a quiet machine::
+
+    python studies/bench_gp.py --repeats 30
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections.abc import Callable, Sequence
+
+import numpy as np
+import torch
+
+
+def _data(n: int, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
+    from sims.projectile import ProjectileCell
+
+    cell = ProjectileCell(seed=seed)
+    rng = np.random.default_rng(seed)
+    S = cell.space.context.sample(rng, n)
+    A = cell.space.action.sample(rng, n)
+    # Random throws labelled from the exact success probability (~20% succeed).
+    y = (rng.random(n) < cell.success_probability(S[:, 0], A)).astype(float)
+    X = cell.space.joint_unit(S, A)
+    return torch.as_tensor(X), torch.as_tensor(y)
+
+
+def _timed(fn: Callable[[], object], repeats: int) -> np.ndarray:
+    out = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        out.append(time.perf_counter() - t)
+    return np.asarray(out)
+
+
+def bench_fits(sizes: Sequence[int]) -> None:
+    """Cold fit and warm refit (one more throw) at each size."""
+    from bothrow.models import GPClassifier
+
+    print("GP classifier fit (paper space, d = 4, <= 128 inducing points)")
+    print(f"{'throws':>8} {'cold s':>8} {'steps':>6} {'warm ms':>8} {'steps':>6} {'M':>5}")
+    for n in sizes:
+        X, y = _data(n + 1)
+        t = time.perf_counter()
+        cold = GPClassifier(X.shape[1]).fitted(X[:n], y[:n])
+        t_cold = time.perf_counter() - t
+        t = time.perf_counter()
+        warm = cold.fitted(X, y)
+        t_warm = time.perf_counter() - t
+        print(
+            f"{n:>8} {t_cold:>8.2f} {cold.fit_info['steps']:>6} {1e3 * t_warm:>8.1f} "
+            f"{warm.fit_info['steps']:>6} {warm.fit_info['inducing']:>5}",
+            flush=True,
+        )
+
+
+def bench_decisions(repeats: int, n: int = 300) -> None:
+    """p50/p99 of act and best for every GP preset and for the paper's preset."""
+    from bothrow import Controller
+    from bothrow.space import paper_space
+
+    space = paper_space()
+    X, y = _data(n, seed=1)
+    rng = np.random.default_rng(2)
+    contexts = rng.uniform(-0.2, 0.2, repeats)
+    rows = []
+    for name in ("paper", "gp-greedy", "gp-ucb", "gp-ts", "gp-ei", "gp-bald"):
+        ctrl = Controller.preset(name, seed=0, space=space, refit_every=0)
+        ctrl.install(ctrl.model.fitted(X, y, seed=0))
+        it = iter(np.tile(contexts, 2))
+        ctrl.act(0.0)  # warm-up (lazy imports, caches)
+        act = _timed(lambda c=ctrl, i=it: c.act(float(next(i))), repeats)
+        it = iter(np.tile(contexts, 2))
+        best = _timed(lambda c=ctrl, i=it: c.best(float(next(i))), repeats)
+        rows.append((name, act, best))
+    base = np.median(rows[0][2])
+    print(f"\nOne decision on a model fitted to {n} throws ({repeats} contexts each)")
+    print(
+        f"{'preset':>10} {'act p50':>9} {'act p99':>9} {'best p50':>9} {'best p99':>9}  best/paper"
+    )
+    for name, act, best in rows:
+        print(
+            f"{name:>10} {1e3 * np.median(act):>7.1f}ms {1e3 * np.percentile(act, 99):>7.1f}ms "
+            f"{1e3 * np.median(best):>7.1f}ms {1e3 * np.percentile(best, 99):>7.1f}ms  "
+            f"{np.median(best) / base:>6.2f}x"
+        )
+    print("(paper: MLP, greedy from 20 random L-BFGS-B starts, epsilon-greedy act)")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the benchmark."""
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--sizes", type=int, nargs="+", default=[50, 300, 1000, 10000])
+    parser.add_argument("--repeats", type=int, default=30, help="decisions timed per preset")
+    args = parser.parse_args(argv)
+    torch.set_num_threads(1)
+    bench_fits(args.sizes)
+    bench_decisions(args.repeats)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -51,6 +51,8 @@ class SampleEfficiencyConfig:
         eval_every: Sequential protocol: score the greedy policy every this many throws.
         eval_contexts: Fixed random contexts at which the greedy policy is scored.
         batch: Paper protocol: throws per dataset and per ESR measurement.
+        paper_throws: Sequential protocol: training throws of the paper preset, whose
+            200-epoch refit after every throw costs ~1 s (0: the same as throws).
         rim_repeats: Rim simulator: rollouts per (context, action) for the exact ESR.
         workers: Parallel worker processes (default: all cores).
         scheduler: Dask scheduler address; runs go to that cluster instead of local processes.
@@ -67,6 +69,7 @@ class SampleEfficiencyConfig:
     eval_every: int = 10
     eval_contexts: int = 200
     batch: int = 50
+    paper_throws: int = 0
     rim_repeats: int = 16
     workers: int = 0
     scheduler: str = ""
@@ -245,9 +248,11 @@ def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
-def _fmt(x: float, ci: Sequence[float] | None = None, digits: int = 0) -> str:
+def _fmt(
+    x: float, ci: Sequence[float] | None = None, digits: int = 0, missing: str = "not reached"
+) -> str:
     if not np.isfinite(x):
-        return "not reached"
+        return missing
     text = f"{x:.{digits}f}"
     if ci is not None and np.all(np.isfinite(ci)):
         text += f" [{ci[0]:.{digits}f}, {ci[1]:.{digits}f}]"
@@ -272,8 +277,8 @@ def table(summary: dict[str, dict[str, Any]]) -> str:
         rows.append(
             f"| {protocol} | {preset} | {_fmt(s['to_90'], s['to_90_ci'])} "
             f"| {_fmt(s['to_99'], s['to_99_ci'])} | {_esr(s['esr_50'])} | {_esr(s['esr_100'])} "
-            f"| {_esr(s['esr_300'])} | {_fmt(s['misses_100'], s.get('misses_100_ci'), 1)} "
-            f"| {_fmt(s['misses_300'], s.get('misses_300_ci'), 1)} | {s['seconds_mean']:.0f} |"
+            f"| {_esr(s['esr_300'])} | {_fmt(s['misses_100'], s.get('misses_100_ci'), 1, '-')} "
+            f"| {_fmt(s['misses_300'], s.get('misses_300_ci'), 1, '-')} | {s['seconds_mean']:.0f} |"
         )
     return "\n".join(rows) + "\n"
 
@@ -333,6 +338,9 @@ def tasks_for(cfg: SampleEfficiencyConfig, save: str = "") -> list[dict[str, Any
         if protocol not in ("sequential", "paper"):
             raise SystemExit(f"unknown protocol {protocol!r}: sequential or paper")
         for preset in cfg.presets:
+            throws = cfg.throws
+            if protocol == "sequential" and preset == "paper" and cfg.paper_throws:
+                throws = cfg.paper_throws
             for seed in range(cfg.seeds):
                 tasks.append(
                     {
@@ -340,7 +348,7 @@ def tasks_for(cfg: SampleEfficiencyConfig, save: str = "") -> list[dict[str, Any
                         "preset": preset,
                         "cell_name": cfg.cell,
                         "seed": seed,
-                        "throws": cfg.throws,
+                        "throws": throws,
                         "every": cfg.eval_every if protocol == "sequential" else cfg.batch,
                         "n_eval": cfg.eval_contexts,
                         "repeats": cfg.rim_repeats,

@@ -181,8 +181,10 @@ def _split(line: str | bytes) -> list[str]:
 
 
 def _int_field(field: str, line: list[str], what: str) -> int:
-    if not _INT.fullmatch(field):
-        raise ProtocolError(f"{what} {field!r} in {' '.join(line)!r} is not an integer")
+    if not _INT.fullmatch(field) or int(field) > MAX_SEQ:
+        raise ProtocolError(
+            f"{what} {field!r} in {' '.join(line)!r} is not an integer in [0, {MAX_SEQ}]"
+        )
     return int(field)
 
 

@@ -92,8 +92,15 @@ _floats = st.one_of(
     st.sampled_from([0.06, 0.11, 0.04, 0.10, 0.09, 0.1100001, 0.0599999, -0.2, 0.2, 0.2000001]),
 )
 _valid = st.tuples(st.floats(0.06, 0.11), st.floats(0.04, 0.10), st.floats(0.04, 0.09))
+_eps = 1e-6
+_near = st.tuples(
+    st.floats(0.06 - _eps, 0.11 + _eps),
+    st.floats(0.04 - _eps, 0.10 + _eps),
+    st.floats(0.04 - _eps, 0.09 + _eps),
+)
 _actions = st.one_of(
     _valid,
+    _near,
     st.lists(_floats, min_size=3, max_size=3),
     st.lists(_floats, max_size=5),
     st.tuples(st.text(max_size=5), _floats, _floats),
@@ -101,8 +108,16 @@ _actions = st.one_of(
 )
 
 
-def _property_run(emulator, data):
+@pytest.fixture(scope="module")
+def tally():
+    counts = {"cases": 0, "sent": 0}
+    yield counts
+    print(f"\nbounds property: {counts['cases']} throw attempts, {counts['sent']} valid and sent")
+
+
+def _property_run(emulator, data, tally):
     sent = 0
+    tally["cases"] += len(data)
     with _robot(emulator) as robot:
         for context, action in data:
             try:
@@ -118,11 +133,16 @@ def _property_run(emulator, data):
         values = np.array(parse_request(line).values)
         assert values.shape == (4,) and np.all(np.isfinite(values))
         assert np.all(values >= lo) and np.all(values <= hi), line
+    tally["sent"] += sent
     return sent
 
 
 _throw_batches = st.lists(
-    st.tuples(st.one_of(_floats, st.floats(-0.2, 0.2)), _actions), min_size=1, max_size=10
+    st.tuples(
+        st.one_of(_floats, st.floats(-0.2, 0.2), st.floats(-0.2 - _eps, 0.2 + _eps)), _actions
+    ),
+    min_size=1,
+    max_size=10,
 )
 
 
@@ -133,10 +153,10 @@ _throw_batches = st.lists(
     suppress_health_check=[HealthCheck.function_scoped_fixture],
 )
 @given(_throw_batches)
-def test_nothing_out_of_bounds_ever_leaves_the_client(emulator, data):
+def test_nothing_out_of_bounds_ever_leaves_the_client(emulator, tally, data):
     emulator.received.clear()
     emulator.throws.clear()
-    _property_run(emulator, data)
+    _property_run(emulator, data, tally)
 
 
 @pytest.mark.slow
@@ -147,10 +167,10 @@ def test_nothing_out_of_bounds_ever_leaves_the_client(emulator, data):
     suppress_health_check=[HealthCheck.function_scoped_fixture],
 )
 @given(_throw_batches)
-def test_nothing_out_of_bounds_ever_leaves_the_client_thousands(emulator, data):
+def test_nothing_out_of_bounds_ever_leaves_the_client_thousands(emulator, tally, data):
     emulator.received.clear()
     emulator.throws.clear()
-    _property_run(emulator, data)
+    _property_run(emulator, data, tally)
 
 
 def test_nak_fault_raises_and_link_recovers(emulator):

@@ -1,0 +1,205 @@
+"""Benchmark of the bucket detector: accuracy on rendered frames, and cost per frame.
+
+Each trial renders a bucket holding 0-8 stones already at rest, takes ``frames`` reference
+frames, then (in half the trials) drops one new stone and takes ``frames`` frames again, with
+fresh sensor noise in every frame, random defocus, a random illumination level and a lighting
+drift (gain change and a left-right gradient) between the two sets. The detector is calibrated
+once, on static frames at the worst noise level, and then decides every trial. Printed: the
+false-positive and false-negative rates (with 95% Wilson upper bounds) and the detector's cost
+per 640x480 frame on one OpenCV thread.
+
+Run: ``python -m studies.bench_detector --trials 2000`` (or ``bothrow study bench_detector``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from bothrow.cell.camera import BucketDetector, DetectorConfig, calibrate
+from sims.bucket_view import floor_rect, make_stone, render_bucket
+from studies.common import add_dataclass_arguments, output_dir, write_json
+
+
+@dataclass
+class Config:
+    """Benchmark settings.
+
+    Args:
+        trials: Decisions to make; half of them with a new stone.
+        seed: Seed of every random draw.
+        frames: Frames in each of the reference and after sets.
+        max_old: Most stones already in the bucket.
+        noise_min: Least sensor noise, grey levels.
+        noise_max: Most sensor noise, grey levels.
+        blur_max: Most defocus, px (Gaussian sigma).
+        lighting_min: Dimmest illumination gain.
+        lighting_max: Brightest illumination gain.
+        drift_max: Largest relative gain change between reference and after frames.
+        gradient_max: Largest left-right gain gradient appearing after the reference.
+        timing_repeats: Decisions timed for the cost figures.
+        threads: OpenCV threads while timing (1: one core, as on the cell's small board).
+        out: Folder for results.
+    """
+
+    trials: int = 2000
+    seed: int = 0
+    frames: int = 3
+    max_old: int = 8
+    noise_min: float = 1.0
+    noise_max: float = 8.0
+    blur_max: float = 2.0
+    lighting_min: float = 0.6
+    lighting_max: float = 1.4
+    drift_max: float = 0.10
+    gradient_max: float = 0.05
+    timing_repeats: int = 300
+    threads: int = 1
+    out: str = "results"
+
+
+def wilson_upper(k: int, n: int, z: float = 1.96) -> float:
+    """Upper end of the 95% Wilson score interval of a rate ``k / n``."""
+    if n == 0:
+        return 1.0
+    p = k / n
+    centre = p + z * z / (2 * n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    return min(1.0, (centre + half) / (1 + z * z / n))
+
+
+def trial(rng: np.random.Generator, cfg: Config, positive: bool) -> tuple[list, list, dict]:
+    """Render one trial's reference and after frames."""
+    lo, hi = 0.27, 0.38
+    old = [make_stone(x, rng) for x in rng.uniform(lo, hi, int(rng.integers(0, cfg.max_old + 1)))]
+    noise = float(rng.uniform(cfg.noise_min, cfg.noise_max))
+    blur = float(rng.uniform(0.0, cfg.blur_max))
+    light = float(rng.uniform(cfg.lighting_min, cfg.lighting_max))
+    drift = float(rng.uniform(-cfg.drift_max, cfg.drift_max))
+    gradient = float(rng.uniform(-cfg.gradient_max, cfg.gradient_max))
+    floor = int(rng.integers(0, 4))
+    common = {"noise_std": noise, "blur": blur, "floor_seed": floor}
+    before = [render_bucket(old, rng=rng, lighting=light, **common) for _ in range(cfg.frames)]
+    now = old + [make_stone(float(rng.uniform(lo, hi)), rng)] if positive else old
+    after = [
+        render_bucket(
+            now, rng=rng, lighting=light * (1 + drift), lighting_gradient=gradient, **common
+        )
+        for _ in range(cfg.frames)
+    ]
+    info = {"old": len(old), "noise": noise, "blur": blur, "light": light, "drift": drift}
+    return before, after, info
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="bench_detector", description=__doc__.split("\n")[0])
+    add_dataclass_arguments(parser, Config)
+    args = parser.parse_args(argv)
+    cfg = Config(**{k: getattr(args, k) for k in Config.__dataclass_fields__})
+    out = output_dir(cfg.out, "bench_detector")
+    rng = np.random.default_rng(cfg.seed)
+    roi = floor_rect()
+
+    static = [
+        render_bucket([make_stone(0.3)], rng=rng, noise_std=cfg.noise_max, blur=0.0)
+        for _ in range(4 * cfg.frames)
+    ]
+    base = DetectorConfig(reference_frames=cfg.frames, after_frames=cfg.frames)
+    det_cfg = calibrate(static, roi, base=base)
+    det = BucketDetector(det_cfg)
+    print(f"calibrated: threshold {det_cfg.threshold:.1f}, noise level {det_cfg.noise_level:.2f}")
+
+    fp = fn = 0
+    misses: list[dict] = []
+    areas = {True: [], False: []}
+    t0 = time.perf_counter()
+    saved = {True: False, False: False}
+    for i in range(cfg.trials):
+        positive = i % 2 == 0
+        before, after, info = trial(rng, cfg, positive)
+        evidence = None
+        if not saved[positive]:
+            evidence = out / f"evidence-{'in' if positive else 'out'}.png"
+            saved[positive] = True
+        d = det.decide(before, after, evidence)
+        areas[positive].append(d.area)
+        if d.present != positive:
+            fp += not positive
+            fn += positive
+            misses.append({"trial": i, "positive": positive, "area": d.area, **info})
+            det.decide(before, after, out / f"miss-{i:05d}.png")
+    elapsed = time.perf_counter() - t0
+    n_pos, n_neg = (cfg.trials + 1) // 2, cfg.trials // 2
+
+    # Cost: one decision over the reference and after sets, on `threads` OpenCV threads.
+    cv2.setNumThreads(cfg.threads)
+    before, after, _ = trial(np.random.default_rng(cfg.seed + 1), cfg, True)
+    times = {}
+    for label, b, a in (("decision", before, after), ("pair", before[:1], after[:1])):
+        for _ in range(10):
+            det.decide(b, a)
+        samples = []
+        for _ in range(cfg.timing_repeats):
+            t = time.perf_counter()
+            det.decide(b, a)
+            samples.append(time.perf_counter() - t)
+        times[label] = np.asarray(samples)
+    per_frame = times["decision"] / (2 * cfg.frames)
+    rendered = 2 * cfg.frames * cfg.trials
+
+    result = {
+        "config": asdict(cfg),
+        "detector": asdict(det_cfg),
+        "frames_rendered": rendered,
+        "positives": n_pos,
+        "negatives": n_neg,
+        "false_positives": fp,
+        "false_negatives": fn,
+        "fp_rate": fp / max(n_neg, 1),
+        "fn_rate": fn / max(n_pos, 1),
+        "fp_rate_upper95": wilson_upper(fp, n_neg),
+        "fn_rate_upper95": wilson_upper(fn, n_pos),
+        "smallest_positive_area": float(min(areas[True])),
+        "largest_negative_area": float(max(areas[False])),
+        "decision_ms_median": 1e3 * float(np.median(times["decision"])),
+        "decision_ms_p99": 1e3 * float(np.percentile(times["decision"], 99)),
+        "per_frame_ms_median": 1e3 * float(np.median(per_frame)),
+        "pair_ms_median": 1e3 * float(np.median(times["pair"])),
+        "pair_ms_p99": 1e3 * float(np.percentile(times["pair"], 99)),
+        "opencv_threads": cfg.threads,
+        "misses": misses,
+        "wall_seconds": elapsed,
+    }
+    write_json(out / "results.json", result)
+    print(f"{cfg.trials} decisions over {rendered} rendered 640x480 frames ({elapsed:.0f} s)")
+    print(
+        f"false positives {fp}/{n_neg} = {100 * result['fp_rate']:.2f}% "
+        f"(95% upper {100 * result['fp_rate_upper95']:.2f}%)"
+    )
+    print(
+        f"false negatives {fn}/{n_pos} = {100 * result['fn_rate']:.2f}% "
+        f"(95% upper {100 * result['fn_rate_upper95']:.2f}%)"
+    )
+    print(
+        f"smallest blob of a new stone {result['smallest_positive_area']:.0f} px^2, largest "
+        f"blob without one {result['largest_negative_area']:.0f} px^2 "
+        f"(min_area {det_cfg.min_area:.0f})"
+    )
+    print(
+        f"cost on {cfg.threads} OpenCV thread(s): decision over {2 * cfg.frames} frames "
+        f"median {result['decision_ms_median']:.2f} ms (p99 {result['decision_ms_p99']:.2f}), "
+        f"{result['per_frame_ms_median']:.2f} ms per frame; one frame pair median "
+        f"{result['pair_ms_median']:.2f} ms (p99 {result['pair_ms_p99']:.2f})"
+    )
+    print(f"results in {Path(out) / 'results.json'}")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

@@ -44,14 +44,16 @@ def _throws(kind: str, n: int, seed: int) -> tuple[float, float]:
     return time.perf_counter() - t0, time.process_time() - c0
 
 
-def _parallel(workers: int, n: int, seed: int) -> float:
-    """Wall seconds for ``n`` rim throws per worker, ``workers`` processes at once."""
+def _parallel(workers: int, n: int, seed: int) -> tuple[float, float]:
+    """Wall seconds for ``n`` rim throws in each of ``workers`` processes, and their CPU seconds."""
     with ProcessPoolExecutor(max_workers=workers) as pool:
         # warm the workers (imports) before timing
         list(pool.map(_throws, ["rim"] * workers, [2] * workers, range(workers)))
         t0 = time.perf_counter()
-        list(pool.map(_throws, ["rim"] * workers, [n] * workers, range(seed, seed + workers)))
-        return time.perf_counter() - t0
+        done = list(
+            pool.map(_throws, ["rim"] * workers, [n] * workers, range(seed, seed + workers))
+        )
+        return time.perf_counter() - t0, sum(cpu for _, cpu in done)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -82,10 +84,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"parallel speed-up (rim throw, {n} throws per worker, median of {args.repeats}):")
     base = None
     for w in range(1, max(1, args.workers) + 1):
-        wall = float(np.median([_parallel(w, n, args.seed + 100 * r) for r in range(args.repeats)]))
+        runs = np.asarray([_parallel(w, n, args.seed + 100 * r) for r in range(args.repeats)])
+        wall, cpu = float(np.median(runs[:, 0])), float(np.median(runs[:, 1]))
         rate = w * n / wall
         base = base or rate
-        print(f"  {w} process(es): {rate:8.1f} throws/s in total, speed-up {rate / base:.2f}x")
+        print(
+            f"  {w} process(es): {rate:8.1f} throws/s in total, speed-up {rate / base:.2f}x "
+            f"(the workers got {cpu / wall:.2f} cores on average)"
+        )
     return 0
 
 

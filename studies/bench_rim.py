@@ -89,8 +89,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         rate = w * n / wall
         base = base or rate
         print(
-            f"  {w} process(es): {rate:8.1f} throws/s in total, speed-up {rate / base:.2f}x "
-            f"(the workers got {cpu / wall:.2f} cores on average)"
+            f"  {w} process(es): {rate:8.1f} throws/s in total, speed-up {rate / base:.2f}x; "
+            f"the workers got {cpu / wall:.2f} cores on average, {w * n / cpu:.1f} throws per "
+            "CPU-second"
         )
     return 0
 

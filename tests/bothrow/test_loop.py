@@ -193,19 +193,24 @@ def test_table_matches_direct_optimisation_where_used():
 def test_table_falls_back_where_interpolation_is_not_exact():
     ctrl, _ = _trained(seed=1)
     table = build_table(
-        ctrl.model, [ctrl.greedy], 1, 3, np.random.default_rng(0), size=5, tolerance=0.0
+        ctrl.model, [ctrl.greedy], 1, 3, np.random.default_rng(0), size=9, tolerance=0.0
     )
-    entry = next(iter(table.entries.values())) if table else None
-    if table is None:
-        return  # nothing passed a zero tolerance: the controller optimises directly
-    bad = int(np.flatnonzero(~entry.ok)[0]) if (~entry.ok).any() else None
-    if bad is not None:
-        assert table.lookup(ctrl.greedy, [(bad + 0.5) / 4]) is None
-    # Epsilon-greedy keeps its exploration rate with a table.
+    assert table is not None
+    entry = table.entries[id(ctrl.greedy)]
+    assert (~entry.ok).any() and entry.ok.any()
+    bad = int(np.flatnonzero(~entry.ok)[0])
+    good = int(np.flatnonzero(entry.ok)[0])
+    assert table.lookup(ctrl.greedy, [(bad + 0.5) / 8]) is None
+    assert table.lookup(ctrl.greedy, [(good + 0.5) / 8]) is not None
+    # Where the table does not cover the context, the controller optimises directly.
     ctrl.attach_table(table)
+    s = ctrl.space.context.from_unit([(bad + 0.5) / 8])[0]
+    a = ctrl.best(s)
+    assert ctrl.space.action.contains(a)
+    # Epsilon-greedy keeps exploring at its rate with a table: it always returns an action.
     rng = np.random.default_rng(2)
-    explored = sum(table.choose(ctrl.acquisition, [0.5], rng) is not None for _ in range(20))
-    assert explored == 20
+    picks = [table.choose(ctrl.acquisition, [(bad + 0.5) / 8], rng) for _ in range(30)]
+    assert all(p is not None and p.shape == (3,) for p in picks)
 
 
 def test_table_refuses_bad_settings_and_other_models():

@@ -372,15 +372,13 @@ def band_name(level: float) -> str:
     return f"{lo:g}-{100.0 - lo:g}%"
 
 
-def _context_grid(
-    controller: Controller, n: int, axis: int, fixed: Any, lower: float, upper: float
-) -> np.ndarray:
+def _context_grid(controller: Controller, n: int, axis: int, fixed: Any) -> np.ndarray:
     box = controller.space.context
-    if not 0 <= axis < box.dim:
+    if not (isinstance(axis, int) and 0 <= axis < box.dim):
         raise InvalidInput(f"context_axis={axis!r} is not one of 0..{box.dim - 1}")
     base = 0.5 * (box.lower_array + box.upper_array) if fixed is None else box.validate(fixed)
     S = np.repeat(base[None, :], n, axis=0)
-    S[:, axis] = np.linspace(lower, upper, n)
+    S[:, axis] = np.linspace(box.lower[axis], box.upper[axis], n)
     return S
 
 
@@ -441,14 +439,7 @@ def uncertainty_map(
         )
     space = controller.space
     box = space.context
-    S = _context_grid(
-        controller,
-        int(n_contexts),
-        context_axis,
-        context_fixed,
-        box.lower[context_axis],
-        box.upper[context_axis],
-    )
+    S = _context_grid(controller, int(n_contexts), context_axis, context_fixed)
     A = _best_actions(controller, S, seed)
     ev = evaluate(controller, S, A, level)
     true_p = None if truth is None else _call_truth(truth, S, A)

@@ -5,7 +5,8 @@ lateral from the belt's centre line, ``h`` the height above the belt surface, th
 ``+`` side with its inner walls at ``bucket_near`` and ``bucket_far`` and its rim ``rim_height``
 below the belt. The world holds
 
-- the belt, a thick segment whose rounded ends are the rollers;
+- the belt, a thick segment whose rounded ends are the rollers, with a low side guard along
+  each edge (a stone that falls back onto the belt stays on it);
 - the bucket: a floor and two walls of real thickness whose rounded tops are the rim;
 - the ground, at the level of the bucket's bottom;
 - the gripper, a kinematic palm that follows :class:`~sims.motion.ThrowMove` exactly; its jaws
@@ -19,8 +20,9 @@ decided:
 
 - *in*: the centre is between the inner walls, below the rim, and its total energy cannot lift
   it back to the rim (:math:`h + E_k/(m g) < h_{rim} - \text{margin}`);
-- *out*: the same energy bound below the rim outside the walls, or flying away beyond the far wall
-  or behind the belt, or at rest anywhere else; the time limit decides by position.
+- *out*: the same energy bound below the rim outside the walls, or below the guards' top on the
+  belt, or flying away beyond the far wall or behind the belt, or at rest anywhere else; the time
+  limit decides by position.
 
 With ``settle`` (the default for :meth:`RimCell.throw`) a stone that is in keeps being simulated
 until it rests, so its rest pose can be drawn by the bucket camera.
@@ -139,6 +141,29 @@ class RimConfig:
     solver_iterations: int = 10
     collision_slop: float = 1e-4
     gravity: float = GRAVITY
+
+    def __post_init__(self) -> None:
+        positive = ("dt", "time_limit", "wall_thickness", "bucket_depth", "roller_radius")
+        for name in positive:
+            if not getattr(self, name) > 0:
+                raise InvalidInput(f"{name} {getattr(self, name)!r} must be positive")
+        if int(self.substeps) < 1:
+            raise InvalidInput(f"substeps {self.substeps!r} must be at least 1")
+        if not self.bucket_near < self.bucket_far:
+            raise InvalidInput(
+                f"bucket_near {self.bucket_near} must be below bucket_far {self.bucket_far}"
+            )
+        for name in ("stone_size", "stone_aspect", "stone_vertices", "stone_friction"):
+            lo, hi = getattr(self, name)
+            if not 0 < lo <= hi:
+                raise InvalidInput(
+                    f"{name} {getattr(self, name)!r} must be a range 0 < low <= high"
+                )
+        lo, hi = self.stone_restitution
+        if not 0 <= lo <= hi <= 1:
+            raise InvalidInput(f"stone_restitution {self.stone_restitution!r} must lie in [0, 1]")
+        if self.stone_vertices[0] < 3:
+            raise InvalidInput(f"stone_vertices {self.stone_vertices!r} needs at least 3 vertices")
 
     @property
     def floor_height(self) -> float:

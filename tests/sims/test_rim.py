@@ -273,3 +273,19 @@ def test_outcome_compares_by_code():
     cell = RimCell(seed=1)
     r = cell.throw(0.0, [0.07, 0.1, 0.04])
     assert r == Outcome.SUCCESS or r == Outcome.FAILURE
+
+
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("dt", 0.0),
+        ("substeps", 0),
+        ("bucket_far", 0.2),
+        ("stone_size", (0.04, 0.02)),
+        ("stone_restitution", (0.2, 1.5)),
+        ("stone_vertices", (2, 5)),
+    ],
+)
+def test_config_is_checked(field, value):
+    with pytest.raises(InvalidInput, match=field):
+        RimConfig(**{field: value})

@@ -5,8 +5,9 @@ action ``a*(s)`` (and a deterministic acquisition's choice) on a fine uniform gr
 linearly interpolated in between. The interpolation error is *measured*, not assumed: at the
 midpoint of every grid interval the action is also optimised directly, and the interval is used
 only when the interpolated action's value (``P(success)`` for the greedy choice, the
-acquisition's own value otherwise) is within ``tolerance`` of the directly optimised one. In an
-interval that fails, or for a context whose optimum jumps between two modes there, the decision
+acquisition's own value otherwise) is within ``tolerance`` of the directly optimised one. An
+interval that fails is split at its midpoint (whose optimised action becomes a node) and checked
+again, a few times; where it still fails (the optimum jumps between two modes there) the decision
 falls back to direct optimisation, so the table never makes a decision worse than ``tolerance``
 at the points it was checked.
 
@@ -16,6 +17,7 @@ Tables are built for one-dimensional contexts (the paper's cell); for a richer c
 
 from __future__ import annotations
 
+import bisect
 import logging
 import time
 from collections.abc import Sequence
@@ -41,6 +43,7 @@ class TableEntry:
 
     Args:
         name: The acquisition's name.
+        nodes: Grid contexts (unit cube), increasing from 0 to 1, shape ``n``.
         actions: Chosen actions at the grid nodes, unit cube, shape ``n x d_a``.
         ok: Whether each of the ``n - 1`` intervals passed the check, shape ``n - 1``.
         error: Measured loss of value of the interpolated action at each interval's midpoint,
@@ -48,9 +51,13 @@ class TableEntry:
     """
 
     name: str
+    nodes: np.ndarray
     actions: np.ndarray
     ok: np.ndarray
     error: np.ndarray
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_nodes", self.nodes.tolist())
 
     @property
     def max_error(self) -> float:
@@ -61,11 +68,21 @@ class TableEntry:
     @property
     def coverage(self) -> float:
         """Fraction of the context range where the table is used."""
-        return float(self.ok.mean())
+        return float(np.diff(self.nodes)[self.ok].sum() / (self.nodes[-1] - self.nodes[0]))
+
+    def lookup(self, u: float) -> np.ndarray | None:
+        """The interpolated action at unit context ``u``, or None where the check failed."""
+        x: list[float] = self._nodes  # type: ignore[attr-defined]
+        i = min(max(bisect.bisect_right(x, u) - 1, 0), len(x) - 2)
+        if not self.ok[i]:
+            return None
+        f = min(max((u - x[i]) / (x[i + 1] - x[i]), 0.0), 1.0)
+        a = self.actions
+        return a[i] + f * (a[i + 1] - a[i])
 
 
 class DecisionTable:
-    """Interpolated decisions of one model over a uniform grid of a 1-D context (unit cube).
+    """Interpolated decisions of one model over a grid of a 1-D context (unit cube).
 
     Args:
         model: The model the table was built for (decisions use it only for that model).
@@ -99,13 +116,7 @@ class DecisionTable:
         entry = self.entries.get(id(acquisition))
         if entry is None:
             return None
-        x = float(np.asarray(context_u, dtype=np.float64).reshape(-1)[0]) * (self.size - 1)
-        i = min(max(int(x), 0), self.size - 2)
-        if not entry.ok[i]:
-            return None
-        f = min(max(x - i, 0.0), 1.0)
-        a = entry.actions
-        return a[i] + f * (a[i + 1] - a[i])
+        return entry.lookup(float(np.asarray(context_u, dtype=np.float64).reshape(-1)[0]))
 
     def choose(
         self, acquisition: Acquisition, context_u: Any, rng: np.random.Generator
@@ -136,7 +147,7 @@ class DecisionTable:
             "tolerance": self.tolerance,
             "build_seconds": self.build_seconds,
             "entries": {
-                e.name: {"max_error": e.max_error, "coverage": e.coverage}
+                e.name: {"max_error": e.max_error, "coverage": e.coverage, "nodes": e.nodes.size}
                 for e in self.entries.values()
             },
         }
@@ -171,14 +182,64 @@ def _values(
         return fn(X[:, None, :]).reshape(-1).numpy()
 
 
+def _tabulate(
+    acq: Acquisition,
+    model: SuccessModel,
+    action_dim: int,
+    rng: np.random.Generator,
+    size: int,
+    tolerance: float,
+    refine: int,
+) -> TableEntry:
+    x = torch.linspace(0.0, 1.0, size, dtype=torch.float64)
+    A = acq.choose_many(model, x[:, None], action_dim, rng).detach()
+    nodes: list[float] = x.tolist()
+    acts: list[np.ndarray] = list(A.numpy())
+    # Intervals still to check, as (left node, right node) context/action pairs.
+    todo = [(i, i + 1) for i in range(size - 1)]
+    checked: dict[float, tuple[bool, float]] = {}
+    for level in range(refine + 1):
+        if not todo:
+            break
+        lo = torch.tensor([nodes[i] for i, _ in todo], dtype=torch.float64)
+        hi = torch.tensor([nodes[j] for _, j in todo], dtype=torch.float64)
+        mids = (0.5 * (lo + hi))[:, None]
+        a_lo = torch.as_tensor(np.stack([acts[i] for i, _ in todo]))
+        a_hi = torch.as_tensor(np.stack([acts[j] for _, j in todo]))
+        direct = acq.choose_many(model, mids, action_dim, rng).detach()
+        interp = 0.5 * (a_lo + a_hi)
+        err = _values(acq, model, torch.cat([mids, direct], 1), rng) - _values(
+            acq, model, torch.cat([mids, interp], 1), rng
+        )
+        nxt = []
+        for k, (i, j) in enumerate(todo):
+            good = bool(np.isfinite(err[k]) and err[k] <= tolerance)
+            if good or level == refine:
+                checked[nodes[i]] = (good, float(err[k]))
+                continue
+            # Split the interval at its midpoint, whose directly optimised action is exact.
+            nodes.append(float(mids[k, 0]))
+            acts.append(direct[k].numpy())
+            m = len(nodes) - 1
+            nxt += [(i, m), (m, j)]
+        todo = nxt
+    order = np.argsort(nodes)
+    xs = np.asarray(nodes)[order]
+    As = np.stack(acts)[order]
+    ok = np.array([checked[float(v)][0] for v in xs[:-1]])
+    error = np.array([checked[float(v)][1] for v in xs[:-1]])
+    return TableEntry(acq.name, xs, As.copy(), ok, error)
+
+
 def build_table(
     model: SuccessModel,
     acquisitions: Sequence[Acquisition],
     context_dim: int,
     action_dim: int,
     rng: np.random.Generator,
-    size: int = 201,
+    size: int = 101,
     tolerance: float = 0.01,
+    refine: int = 4,
 ) -> DecisionTable | None:
     """Tabulate ``acquisitions``' choices for ``model`` and measure the interpolation error.
 
@@ -188,9 +249,12 @@ def build_table(
         context_dim: ``d_s``; only 1 is tabulated.
         action_dim: ``d_a``.
         rng: Generator for the optimisers' restarts.
-        size: Number of grid contexts (``>= 3``).
+        size: Number of grid contexts to start from (``>= 3``).
         tolerance: Largest loss of value accepted at an interval's midpoint (``P(success)``
             units for the greedy choice, the acquisition's own units otherwise).
+        refine: Times a failing interval is split at its midpoint (whose directly optimised
+            action becomes a node) and checked again; an interval still failing after that is
+            left to direct optimisation.
 
     Returns:
         The table, or None for a context of more than one dimension or when no interval passed.
@@ -202,26 +266,20 @@ def build_table(
         raise InvalidInput(f"table size={size!r} must be >= 3")
     if not float(tolerance) >= 0.0:
         raise InvalidInput(f"table tolerance={tolerance!r} must be >= 0")
+    if int(refine) < 0:
+        raise InvalidInput(f"table refine={refine!r} must be >= 0")
     if context_dim != 1:
         log.info("no decision table for a %d-dimensional context", context_dim)
         return None
     start = time.perf_counter()
-    n = int(size)
-    nodes = torch.linspace(0.0, 1.0, n, dtype=torch.float64)[:, None]
-    mids = 0.5 * (nodes[1:] + nodes[:-1])
     entries: dict[int, TableEntry] = {}
     keep: dict[int, Acquisition] = {}
     for acq in acquisitions:
         if not acq.deterministic:
             raise InvalidInput(f"acquisition {acq!r} is not deterministic: it cannot be tabulated")
-        both = acq.choose_many(model, torch.cat([nodes, mids]), action_dim, rng).detach()
-        A_nodes, A_direct = both[:n], both[n:]
-        A_interp = 0.5 * (A_nodes[1:] + A_nodes[:-1])
-        v_direct = _values(acq, model, torch.cat([mids, A_direct], dim=1), rng)
-        v_interp = _values(acq, model, torch.cat([mids, A_interp], dim=1), rng)
-        err = v_direct - v_interp
-        ok = np.isfinite(err) & (err <= tolerance)
-        entries[id(acq)] = TableEntry(acq.name, A_nodes.numpy().copy(), ok, err)
+        entries[id(acq)] = _tabulate(
+            acq, model, action_dim, rng, int(size), float(tolerance), int(refine)
+        )
         keep[id(acq)] = acq
     seconds = time.perf_counter() - start
     table = DecisionTable(model, entries, keep, action_dim, tolerance, seconds)

@@ -67,6 +67,11 @@ def _pct(values: list[float]) -> dict[str, float]:
     }
 
 
+#: Pause between two timed decisions, s: objects arrive one at a time on a line; back-to-back
+#: calls would also time the scheduler's preemption of a process that never yields.
+ARRIVAL_GAP = 0.0005
+
+
 def _time_decisions(ctrl: Controller, fn: str, n: int, seed: int) -> dict[str, float]:
     rng = np.random.default_rng(seed)
     S = rng.uniform(-0.2, 0.2, n)
@@ -74,6 +79,7 @@ def _time_decisions(ctrl: Controller, fn: str, n: int, seed: int) -> dict[str, f
     f(0.0)
     out = []
     for s in S:
+        time.sleep(ARRIVAL_GAP)
         t = time.perf_counter()
         f(float(s))
         out.append(time.perf_counter() - t)
@@ -93,6 +99,11 @@ def bench_decisions(preset: str, n_train: int, n_direct: int, n_table: int) -> d
     )
     res["table_build_s"] = time.perf_counter() - t
     res["table"] = None if table is None else table.summary()
+    if table is not None:
+        U = np.random.default_rng(9).random(100_000)
+        res["table_fallback_fraction"] = float(
+            np.mean([table.lookup(ctrl.greedy, [u]) is None for u in U])
+        )
     ctrl.attach_table(table)
     res["act_table"] = _time_decisions(ctrl, "act", n_table, 4)
     res["best_table"] = _time_decisions(ctrl, "best", n_table, 5)
@@ -117,10 +128,10 @@ def bench_decisions(preset: str, n_train: int, n_direct: int, n_table: int) -> d
     during = []
     while len(during) < n_table:
         s = float(rng.uniform(-0.2, 0.2))
+        time.sleep(ARRIVAL_GAP)
         t = time.perf_counter()
         ctrl.best(s)
         during.append(time.perf_counter() - t)
-        time.sleep(0.0005)  # objects arrive; the worker gets the processor in between
     done.set()
     worker.join()
     res["best_table_during_refit"] = _pct(during)
@@ -221,6 +232,7 @@ def main(argv: list[str] | None = None) -> int:
             k = "best_table_during_refit"
             print(f"  {k:26s} p50 {d[k]['p50_ms']:9.4f} ms  p99 {d[k]['p99_ms']:9.4f} ms")
             print(f"  table build {d['table_build_s']:.2f} s: {d['table']}", flush=True)
+            print(f"  contexts left to direct optimisation: {d.get('table_fallback_fraction')}")
         if "refits" not in args.skip:
             results["refits"] += bench_refits(preset, args.sizes, args.cold_max)
         if "loop" not in args.skip:

@@ -177,7 +177,10 @@ def test_table_matches_direct_optimisation_where_used():
     entry = next(iter(table.entries.values()))
     assert entry.coverage > 0.5 and entry.max_error <= 0.01
     # At a node the lookup is the node's action; between nodes it interpolates.
-    np.testing.assert_allclose(table.lookup(ctrl.greedy, [0.25]), entry.actions[5], atol=1e-12)
+    k = int(np.flatnonzero(np.isclose(entry.nodes, 0.25))[0])
+    np.testing.assert_allclose(table.lookup(ctrl.greedy, [0.25]), entry.actions[k], atol=1e-12)
+    np.testing.assert_allclose(entry.nodes[[0, -1]], [0.0, 1.0])
+    assert np.all(np.diff(entry.nodes) > 0)
     ctrl.attach_table(table)
     S = np.random.default_rng(1).uniform(-0.2, 0.2, 20)
     A_table = np.array([ctrl.best(s) for s in S])
@@ -193,23 +196,25 @@ def test_table_matches_direct_optimisation_where_used():
 def test_table_falls_back_where_interpolation_is_not_exact():
     ctrl, _ = _trained(seed=1)
     table = build_table(
-        ctrl.model, [ctrl.greedy], 1, 3, np.random.default_rng(0), size=9, tolerance=0.0
+        ctrl.model, [ctrl.greedy], 1, 3, np.random.default_rng(0), size=9, tolerance=0.0, refine=1
     )
     assert table is not None
     entry = table.entries[id(ctrl.greedy)]
     assert (~entry.ok).any() and entry.ok.any()
-    bad = int(np.flatnonzero(~entry.ok)[0])
-    good = int(np.flatnonzero(entry.ok)[0])
-    assert table.lookup(ctrl.greedy, [(bad + 0.5) / 8]) is None
-    assert table.lookup(ctrl.greedy, [(good + 0.5) / 8]) is not None
+    assert entry.nodes.size > 9  # failing intervals were split once
+    mid = 0.5 * (entry.nodes[1:] + entry.nodes[:-1])
+    bad = float(mid[np.flatnonzero(~entry.ok)[0]])
+    good = float(mid[np.flatnonzero(entry.ok)[0]])
+    assert table.lookup(ctrl.greedy, [bad]) is None
+    assert table.lookup(ctrl.greedy, [good]) is not None
     # Where the table does not cover the context, the controller optimises directly.
     ctrl.attach_table(table)
-    s = ctrl.space.context.from_unit([(bad + 0.5) / 8])[0]
+    s = ctrl.space.context.from_unit([bad])[0]
     a = ctrl.best(s)
     assert ctrl.space.action.contains(a)
     # Epsilon-greedy keeps exploring at its rate with a table: it always returns an action.
     rng = np.random.default_rng(2)
-    picks = [table.choose(ctrl.acquisition, [(bad + 0.5) / 8], rng) for _ in range(30)]
+    picks = [table.choose(ctrl.acquisition, [bad], rng) for _ in range(30)]
     assert all(p is not None and p.shape == (3,) for p in picks)
 
 

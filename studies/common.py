@@ -149,9 +149,11 @@ def add_dataclass_arguments(parser: Any, config_type: type, skip: Iterable[str] 
         flag = "--" + f.name.replace("_", "-")
         help_text = f"{docs.get(f.name, '')} (default: {default})"
         if isinstance(default, bool):
+            if default:
+                flag = "--no-" + f.name.replace("_", "-")
             parser.add_argument(
                 flag,
-                action="store_true" if not default else "store_false",
+                action="store_false" if default else "store_true",
                 dest=f.name,
                 help=help_text,
             )

@@ -479,6 +479,7 @@ class RimCell:
             self.bucket.append(
                 {
                     "x": outcome.details["rest_x"],
+                    "seed": len(self.bucket),
                     "vertices": outcome.details["stone_vertices"],
                     "angle": outcome.details["rest_angle"],
                 }
@@ -778,11 +779,14 @@ class RimCell:
         """Forget the stones that came to rest in the bucket."""
         self.bucket.clear()
 
-    def bucket_view(self, rng: np.random.Generator | None = None, **kwargs: Any) -> np.ndarray:
+    def bucket_view(
+        self, rng: np.random.Generator | int | None = None, **kwargs: Any
+    ) -> np.ndarray:
         """Top-down camera image of the bucket with the stones that came to rest in it.
 
         Args:
-            rng: Generator for the image noise (see :func:`sims.bucket_view.render_bucket`).
+            rng: Generator (or seed) for the sensor noise (see
+                :func:`sims.bucket_view.render_bucket`).
             **kwargs: Passed on to :func:`sims.bucket_view.render_bucket`.
 
         Returns:

@@ -289,3 +289,9 @@ def test_outcome_compares_by_code():
 def test_config_is_checked(field, value):
     with pytest.raises(InvalidInput, match=field):
         RimConfig(**{field: value})
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", range(12, 212))
+def test_no_tunnelling_many_seeds(seed):
+    test_no_tunnelling_at_the_highest_speed(seed)

@@ -8,10 +8,12 @@ Protocol (Marlier et al., Sec. II-C), repeated for each seed and each epsilon:
 4. The network is retrained on all the data so far; repeat 2-4 ``datasets`` times.
 
 Contexts come from a stream of their own (``seed``), identical for every epsilon, so every
-variant sees the same objects. On the projectile simulator the ESR is also scored *exactly*
-(the mean true success probability of the 50 greedy actions), which removes the sampling noise
-of 50 throws. Table I: 5-fold cross-validated ROC-AUC of the paper's eight architectures on the
-throws gathered by the epsilon = 0.1 runs.
+variant sees the same objects. The ESR is also scored as the mean *true* success probability of
+the 50 greedy actions (exact on the projectile simulator, 16 common-random-number repeats per
+action on the rim world), which removes the sampling noise of 50 throws.
+
+Table I: 5-fold cross-validated ROC-AUC of the paper's eight architectures on the throws
+gathered by the epsilon = 0.1 runs.
 
 Run ``bothrow study paper --help`` for the options. Example::
 
@@ -80,11 +82,19 @@ def make_cell(name: str, seed: int) -> Any:
     return load_sim(name)(seed=seed)
 
 
-def exact_esr(cell: Any, S: np.ndarray, A: np.ndarray) -> float:
-    """Mean true success probability of actions ``A`` at contexts ``S`` (nan if unavailable)."""
+#: Repeats per action when a simulator can only estimate its success probability.
+TRUE_ESR_REPEATS = 16
+
+
+def true_esr(cell: Any, S: np.ndarray, A: np.ndarray, seed: int) -> float:
+    """Mean true success probability of actions ``A`` at contexts ``S``.
+
+    Exact on the projectile simulator; on a simulator that can only estimate it (the rim
+    world), ``TRUE_ESR_REPEATS`` throws per action with common random numbers.
+    """
     if cell.name == "projectile":
         return float(np.mean(cell.success_probability(S, A)))
-    return float("nan")
+    return float(np.mean(cell.success_probability(S, A, repeats=TRUE_ESR_REPEATS, seed=seed)))
 
 
 def run_paper_protocol(
@@ -116,12 +126,12 @@ def run_paper_protocol(
     S0 = contexts(batch)
     throw_batch(S0, ctrl.act_many(S0), learn=True)
     ctrl.refit()
-    esr, esr_exact, n_train = [], [], []
+    esr, esr_true, n_train = [], [], []
     for _ in range(datasets):
         S = contexts(batch)
         A = ctrl.best_many(S)
         esr.append(float(np.mean(throw_batch(S, A, learn=False) == 1)))
-        esr_exact.append(exact_esr(cell, S, A))
+        esr_true.append(true_esr(cell, S, A, seed=seed))
         n_train.append(ctrl.n_observations)
         S = contexts(batch)
         throw_batch(S, ctrl.act_many(S), learn=True)
@@ -132,7 +142,7 @@ def run_paper_protocol(
         "epsilon": epsilon,
         "n_train": n_train,
         "esr": esr,
-        "esr_exact": esr_exact,
+        "esr_true": esr_true,
         "X": X.numpy().tolist(),
         "y": y.numpy().tolist(),
         "seconds": time.perf_counter() - start,
@@ -222,7 +232,9 @@ def plot_fig2(summary: dict[str, Any], key: str, path: Path, cell: str) -> None:
         ax.fill_between(x, s[key]["band"][0], s[key]["band"][1], alpha=0.2)
     ax.axhline(0.9, color="grey", lw=0.8, ls="--")
     ax.set_xlabel("number of datasets (50 training throws each)")
-    ax.set_ylabel("ESR" + (" (exact)" if key == "esr_exact" else " (50 greedy throws)"))
+    ax.set_ylabel(
+        "true ESR of the greedy policy" if key == "esr_true" else "ESR (50 greedy throws)"
+    )
     ax.set_ylim(0, 1.02)
     ax.set_title(f"Paper's MLP + epsilon-greedy on the {cell} simulator")
     ax.legend(loc="lower right")
@@ -255,7 +267,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"paper study on {cfg.cell}: {len(tasks)} runs")
     results = run_all(run_paper_protocol, tasks, workers=workers, scheduler=cfg.scheduler or None)
     write_json(out / "runs.json", [{k: v for k, v in r.items() if k not in "Xy"} for r in results])
-    keys = ["esr", "esr_exact"] if cfg.cell == "projectile" else ["esr"]
+    keys = ["esr", "esr_true"]
     summary: dict[str, Any] = {}
     for eps in cfg.epsilons:
         runs = [r for r in results if r["epsilon"] == eps]

@@ -33,7 +33,7 @@ def test_paper_study_end_to_end_tiny(tmp_path, capsys):
         "runs.json",
         "summary.json",
         "fig2_esr.png",
-        "fig2_esr_exact.png",
+        "fig2_esr_true.png",
         "table1.md",
         "table1.json",
     ]:

@@ -117,7 +117,7 @@ class BucketCamera:
         self.frozen_frames = frozen_frames
         self.live = isinstance(self.source, int) or "://" in str(self.source)
         if backend is None:
-            backend = cv2.CAP_FFMPEG if isinstance(self.source, str) else cv2.CAP_ANY
+            backend = cv2.CAP_FFMPEG if "://" in str(self.source) else cv2.CAP_ANY
         self.backend = backend
         self._cond = threading.Condition()
         self._frame: np.ndarray | None = None
@@ -222,7 +222,7 @@ class BucketCamera:
         return out
 
     def _read_file(self, n: int) -> list[np.ndarray]:
-        out = []
+        out: list[np.ndarray] = []
         for _ in range(n):
             ok, frame = self._cap.read()
             if not ok or frame is None:

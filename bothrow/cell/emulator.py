@@ -219,6 +219,8 @@ class Emulator:
         self._frame_no = 0
         self._scene_version = 0
         self._servers: dict[str, _Server] = {}
+        self._base = np.zeros((1, 1, 3), np.float32)
+        self._bank: np.ndarray | None = None
         self._threads: list[threading.Thread] = []
         self._started = False
 
@@ -473,17 +475,17 @@ class Emulator:
             base = self.sim.bucket_view(rng=self._cam_rng)
         self._base = np.asarray(base, dtype=np.float32)
         h, w = self._base.shape[:2]
-        if getattr(self, "_bank", None) is None or self._bank.shape[:2] != (h + 64, w + 64):
+        if self._bank is None or self._bank.shape[:2] != (h + 64, w + 64):
             bank_rng = np.random.default_rng(self.seed + 0xCA)
             self._bank = bank_rng.standard_normal((h + 64, w + 64, 3), dtype=np.float32)
 
     def _frame(self, t: float) -> bytes:
-        h, w = self._base.shape[:2]
+        base, bank = self._base, self._bank
+        assert bank is not None
+        h, w = base.shape[:2]
         oy, ox = (int(v) for v in self._cam_rng.integers(0, 64, 2))
         gain = 1.0 + self.drift * np.sin(2.0 * np.pi * t / self.drift_period)
-        img = self._base * np.float32(gain) + self._bank[oy : oy + h, ox : ox + w] * np.float32(
-            self.noise_std
-        )
+        img = base * np.float32(gain) + bank[oy : oy + h, ox : ox + w] * np.float32(self.noise_std)
         ok, buf = cv2.imencode(
             ".jpg", np.clip(img, 0, 255).astype(np.uint8), [cv2.IMWRITE_JPEG_QUALITY, 92]
         )
@@ -507,7 +509,7 @@ class Emulator:
                     self._jpeg = jpeg
                     self._frame_no += 1
                     self._frame_cond.notify_all()
-            next_t += period
+            next_t = max(next_t + period, time.monotonic() - period)  # no bursts after a lag
             self._stop.wait(max(next_t - time.monotonic(), 0.0))
 
     def _camera_loop(self) -> None:

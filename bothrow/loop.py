@@ -64,7 +64,8 @@ class LoopStats:
         unknown: Unknown outcomes in this session.
         refits: Models installed in this session.
         failed_refits: Refits that failed (the last good model was kept).
-        last_refit_s: Duration of the last installed refit (fit and table), s.
+        last_refit_s: Duration of the fit behind the installed model, s.
+        last_table_s: Build time of its decision table, s (0 without one).
         model_n: Throws the current model was fitted on.
         table: Summary of the current decision table, or None.
         decision_s: Every decision time of this session, s.
@@ -82,6 +83,7 @@ class LoopStats:
     refits: int = 0
     failed_refits: int = 0
     last_refit_s: float | None = None
+    last_table_s: float = 0.0
     model_n: int = 0
     table: dict[str, Any] | None = None
     decision_s: list[float] = field(default_factory=list)
@@ -129,6 +131,8 @@ class _Fit:
     seconds: float
     n: int
     error: BaseException | None = None
+    table_only: bool = False
+    table_seconds: float = 0.0
 
 
 class Refitter:
@@ -148,6 +152,9 @@ class Refitter:
         tolerance: Interpolation tolerance of a table (see :func:`~bothrow.table.build_table`).
         background: False fits synchronously inside :meth:`request` (deterministic; for tests
             and studies).
+        wait_for_table: Install a new model together with its table (decisions stay lookups;
+            the model is newer by the table's build time later). False installs the model as
+            soon as it is fitted (decisions optimise directly until its table follows).
     """
 
     def __init__(
@@ -158,8 +165,10 @@ class Refitter:
         table_size: int = 101,
         tolerance: float = 0.01,
         background: bool = True,
+        wait_for_table: bool = True,
     ) -> None:
         self.controller = controller
+        self.wait_for_table = bool(wait_for_table)
         self.rng = np.random.default_rng(seed)
         self.table = bool(table)
         self.table_size = int(table_size)
@@ -218,11 +227,14 @@ class Refitter:
                 self._results.append(_Fit(None, None, time.perf_counter() - start, n, exc))
             return
         seconds = time.perf_counter() - start
-        # The model goes in at once (decisions optimise directly); its table follows.
-        with self._lock:
-            self._results.append(_Fit(model, None, seconds, n))
-        if not self.table:
-            return
+        if not self.table or not self.wait_for_table:
+            # The model goes in at once (decisions optimise directly); its table may follow.
+            with self._lock:
+                self._results.append(_Fit(model, None, seconds, n))
+            if not self.table:
+                return
+        t_table = time.perf_counter()
+        table = None
         try:
             table = build_table(
                 model,
@@ -235,10 +247,15 @@ class Refitter:
             )
         except Exception as exc:  # noqa: BLE001 - decisions fall back to optimisation
             log.warning("decision table failed (%r); optimising decisions directly", exc)
-            return
-        if table is not None:
+        t_table = time.perf_counter() - t_table
+        if self.wait_for_table:
             with self._lock:
-                self._results.append(_Fit(model, table, seconds, n))
+                self._results.append(_Fit(model, table, seconds, n, table_seconds=t_table))
+        elif table is not None:
+            with self._lock:
+                self._results.append(
+                    _Fit(model, table, seconds, n, table_only=True, table_seconds=t_table)
+                )
 
     def poll(self) -> bool:
         """Install a finished fit and start a pending request; returns whether one was installed.
@@ -250,7 +267,7 @@ class Refitter:
             results, self._results = self._results, []
         installed = False
         for fit in results:
-            if fit.table is not None:
+            if fit.table_only:
                 if self.controller.model is fit.model:
                     self.controller.attach_table(fit.table)
                     self.installed = fit
@@ -387,6 +404,7 @@ def _sync(stats: LoopStats, refitter: Refitter) -> None:
     fit = refitter.installed
     if fit is not None:
         stats.last_refit_s = fit.seconds
+        stats.last_table_s = fit.table_seconds
         stats.model_n = fit.n
         stats.table = None if fit.table is None else fit.table.summary()
 
@@ -406,6 +424,7 @@ def run(
     seed: int | None = None,
     stop: threading.Event | None = None,
     progress: Callable[[LoopStats, ThrowRecord], None] | None = None,
+    wait_for_table: bool = True,
     wait_at_end: bool = False,
     window: int = 50,
 ) -> LoopStats:
@@ -426,6 +445,7 @@ def run(
         seed: Seed of the refits (drawn from the controller's generator by default).
         stop: Set it to stop after the current throw (see :func:`interrupt_after_throw`).
         progress: Called after each recorded throw with the stats and the record.
+        wait_for_table: Install each model with its decision table (see :class:`Refitter`).
         wait_at_end: Wait for the last refit to finish and install it before returning.
         window: Size of the running success-rate window.
 
@@ -444,7 +464,7 @@ def run(
     stop = stop or threading.Event()
     if seed is None:
         seed = int(controller.rng.integers(2**31))
-    refitter = Refitter(controller, seed, table, table_size, tolerance, background)
+    refitter = Refitter(controller, seed, table, table_size, tolerance, background, wait_for_table)
     stats = LoopStats(run_id=int(run_id), first_seq=store.next_seq(run_id), window=window)
     space = controller.space
     model_name = getattr(controller.model, "name", "")

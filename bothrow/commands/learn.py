@@ -46,6 +46,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--cell", default=None, help="sim:projectile (default), sim:rim, emulator:HOST:PORT, ..."
     )
     p.add_argument("--camera", default=None, help="camera source for a real or emulated cell")
+    p.add_argument("--conveyor", default=None, help="conveyor feed spec for a real cell")
+    p.add_argument("--detector", default=None, help="camera calibration file for a real cell")
     p.add_argument("--preset", default=None, help="controller preset (default gp-ucb, or paper)")
     p.add_argument("--store", default="throws.db", help="throw log (SQLite file)")
     p.add_argument("--throws", type=int, default=None, help="length of the run (default: forever)")
@@ -81,13 +83,11 @@ def _derived_seed(*parts: int) -> int:
     return int(np.random.SeedSequence([int(p) & 0xFFFFFFFF for p in parts]).generate_state(1)[0])
 
 
-def open_cell(spec: str, seed: int, camera: str | None = None) -> Any:
-    """Open a cell from its spec (a camera source is passed only when given)."""
+def open_cell(spec: str, seed: int, **parts: Any) -> Any:
+    """Open a cell from its spec; ``camera``, ``conveyor``, ``detector`` go on when given."""
     from bothrow.cell.registry import open_cell as _open
 
-    options: dict[str, Any] = {}
-    if camera:
-        options["camera"] = camera
+    options = {k: v for k, v in parts.items() if v is not None}
     return _open(spec, seed=seed, **options)
 
 
@@ -95,6 +95,8 @@ def _config(args: argparse.Namespace, preset: str) -> dict[str, Any]:
     return {
         "cell": args.cell or "sim:projectile",
         "camera": args.camera,
+        "conveyor": args.conveyor,
+        "detector": args.detector,
         "preset": preset,
         "seed": args.seed,
         "throws": args.throws,
@@ -160,7 +162,11 @@ def _run(args: argparse.Namespace) -> int:
             store.close()
         return 0
     cell = open_cell(
-        config["cell"], _derived_seed(seed, run_id or 0, first, 2), config.get("camera")
+        config["cell"],
+        _derived_seed(seed, run_id or 0, first, 2),
+        camera=config.get("camera"),
+        conveyor=config.get("conveyor"),
+        detector=config.get("detector"),
     )
     try:
         cell_space = getattr(cell, "space", None) or paper_space()

@@ -144,12 +144,22 @@ def main(argv: list[str] | None = None) -> int:
     for label, b, a in (("decision", before, after), ("pair", before[:1], after[:1])):
         for _ in range(10):
             det.decide(b, a)
-        samples = []
+        wall, cpu = [], []
         for _ in range(cfg.timing_repeats):
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.thread_time()
             det.decide(b, a)
-            samples.append(time.perf_counter() - t)
-        times[label] = np.asarray(samples)
+            cpu.append(time.thread_time() - c)
+            wall.append(time.perf_counter() - t)
+        # Thread CPU time is the cost on one core whatever else runs on the machine; wall time
+        # also counts waiting for a core.
+        times[label], times[label + "_wall"] = np.asarray(cpu), np.asarray(wall)
+    # For comparison: decoding one JPEG frame of the camera stream (done by VideoCapture).
+    jpeg = cv2.imencode(".jpg", after[0], [cv2.IMWRITE_JPEG_QUALITY, 92])[1]
+    decode = []
+    for _ in range(cfg.timing_repeats):
+        c = time.thread_time()
+        cv2.imdecode(jpeg, cv2.IMREAD_COLOR)
+        decode.append(time.thread_time() - c)
     per_frame = times["decision"] / (2 * cfg.frames)
     rendered = 2 * cfg.frames * cfg.trials
 
@@ -167,11 +177,15 @@ def main(argv: list[str] | None = None) -> int:
         "fn_rate_upper95": wilson_upper(fn, n_pos),
         "smallest_positive_area": float(min(areas[True])),
         "largest_negative_area": float(max(areas[False])),
+        "timing_clock": "thread CPU time (wall-clock medians in *_wall_ms_median)",
+        "decision_wall_ms_median": 1e3 * float(np.median(times["decision_wall"])),
+        "pair_wall_ms_median": 1e3 * float(np.median(times["pair_wall"])),
         "decision_ms_median": 1e3 * float(np.median(times["decision"])),
         "decision_ms_p99": 1e3 * float(np.percentile(times["decision"], 99)),
         "per_frame_ms_median": 1e3 * float(np.median(per_frame)),
         "pair_ms_median": 1e3 * float(np.median(times["pair"])),
         "pair_ms_p99": 1e3 * float(np.percentile(times["pair"], 99)),
+        "jpeg_decode_ms_median": 1e3 * float(np.median(decode)),
         "opencv_threads": cfg.threads,
         "misses": misses,
         "wall_seconds": elapsed,
@@ -192,10 +206,17 @@ def main(argv: list[str] | None = None) -> int:
         f"(min_area {det_cfg.min_area:.0f})"
     )
     print(
-        f"cost on {cfg.threads} OpenCV thread(s): decision over {2 * cfg.frames} frames "
+        f"CPU cost on {cfg.threads} OpenCV thread(s): decision over {2 * cfg.frames} frames "
         f"median {result['decision_ms_median']:.2f} ms (p99 {result['decision_ms_p99']:.2f}), "
         f"{result['per_frame_ms_median']:.2f} ms per frame; one frame pair median "
         f"{result['pair_ms_median']:.2f} ms (p99 {result['pair_ms_p99']:.2f})"
+    )
+    print(
+        f"for comparison, decoding one 640x480 JPEG frame: {result['jpeg_decode_ms_median']:.2f} ms"
+    )
+    print(
+        f"wall clock (machine load included): decision median "
+        f"{result['decision_wall_ms_median']:.2f} ms, pair {result['pair_wall_ms_median']:.2f} ms"
     )
     print(f"results in {Path(out) / 'results.json'}")
     return 0

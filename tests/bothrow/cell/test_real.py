@@ -117,3 +117,15 @@ def test_evidence_images(emu, tmp_path):
     with open_cell(emu.spec, evidence_dir=tmp_path, **FAST) as cell:
         r = cell.throw(cell.next_object(), [0.085, 0.07, 0.06])
     assert r.known and (tmp_path / f"throw-{r.details['seq']:07d}.png").exists()
+
+
+def test_rim_simulator_behind_the_emulator():
+    rng = np.random.default_rng(0)
+    with Emulator("rim", seed=0, fps=30.0, move_time=0.02, object_period=0.01) as rim:
+        with open_cell(rim.spec, **FAST) as cell:
+            results = []
+            for _ in range(6):
+                r = cell.throw(cell.next_object(), rim.limits.action.sample(rng))
+                results.append((r, rim.throws[-1].outcome))
+    assert all(r.known for r, _ in results)
+    assert sum(r != t for r, t in results) == 0, results

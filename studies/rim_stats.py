@@ -7,7 +7,9 @@ touch the rim and how those end, the share the gripper's palm touches, and how o
 world and the projectile model (same context, action and delay) agree.
 
 With ``--figures DIR`` it also replays one throw of each kind (direct, rim-in, rim-out) with
-recording on and writes strobe pictures (PNG) and a GIF of the rim bounce-in there.
+recording on and writes strobe pictures (PNG) and a GIF of the rim bounce-in there, and maps of
+the success probability over ``(t, y)`` at a fixed ``z`` for a few contexts, in the rim world
+(``success_probability`` with ``--repeats`` common draws) beside the projectile model (exact).
 
 Example::
 
@@ -41,6 +43,10 @@ class RimStatsConfig:
         scheduler: Dask scheduler address; runs go to that cluster instead of local processes.
         out: Folder that receives the study's subfolder.
         figures: Folder for the pictures of a direct hit, a rim bounce-in and out (empty: none).
+        repeats: Throws per action for the success maps.
+        map_z: Vertical displacement of the success maps, m.
+        map_contexts: Contexts of the success maps, m.
+        map_points: Grid points of the success maps along t and along y.
     """
 
     throws: int = 10000
@@ -50,6 +56,10 @@ class RimStatsConfig:
     scheduler: str = ""
     out: str = "runs"
     figures: str = ""
+    repeats: int = 16
+    map_z: float = 0.065
+    map_contexts: tuple[float, ...] = (-0.2, 0.0, 0.2)
+    map_points: tuple[int, ...] = (26, 31)
 
 
 def sample_throw(cell: Any, seed: int, i: int) -> tuple[float, np.ndarray, Any]:
@@ -151,6 +161,59 @@ def make_figures(rows: list[dict[str, Any]], seed: int, folder: Path) -> dict[st
     return picked
 
 
+def map_grid(points: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+    """The ``(t, y)`` grid of the success maps over the paper's bounds, s and m."""
+    return np.linspace(0.060, 0.110, int(points[0])), np.linspace(0.04, 0.10, int(points[1]))
+
+
+def map_row(seed: int, s: float, z: float, repeats: int, points: Sequence[int]) -> dict[str, Any]:
+    """Success probability over the ``(t, y)`` grid at context ``s``: rim world and projectile."""
+    from sims.projectile import ProjectileCell, ProjectileConfig
+    from sims.rim import RimCell
+
+    cell = RimCell(seed=seed)
+    proj = ProjectileCell(config=ProjectileConfig(move=cell.config.move))
+    t, y = map_grid(points)
+    T, Y = np.meshgrid(t, y, indexing="ij")
+    A = np.stack([T.ravel(), Y.ravel(), np.full(T.size, z)], axis=1)
+    S = np.full(len(A), s)
+    return {
+        "s": s,
+        "t": t,
+        "y": y,
+        "rim": cell.success_probability(S, A, repeats=repeats, seed=seed).reshape(T.shape),
+        "projectile": proj.success_probability(S, A).reshape(T.shape),
+    }
+
+
+def plot_maps(maps: list[dict[str, Any]], z: float, repeats: int, path: Path) -> None:
+    """Rim world above, projectile model below, one column per context."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, len(maps), figsize=(3.2 * len(maps), 5.6), sharex=True, sharey=True)
+    axes = np.asarray(axes).reshape(2, -1)
+    for j, m in enumerate(maps):
+        for i, (key, title) in enumerate([("rim", "rim world"), ("projectile", "projectile")]):
+            ax = axes[i, j]
+            im = ax.pcolormesh(1e3 * m["t"], 1e2 * m["y"], m[key].T, vmin=0, vmax=1, cmap="viridis")
+            ax.set_title(f"s = {m['s']:+.2f} m, {title}", fontsize=9)
+            if i == 1:
+                ax.set_xlabel("t (ms)")
+            if j == 0:
+                ax.set_ylabel("y (cm)")
+    fig.colorbar(
+        im,
+        ax=axes,
+        shrink=0.8,
+        label=f"P(success) at z = {1e2 * z:.1f} cm (rim: {repeats} throws, projectile: exact)",
+    )
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the statistics (and pictures) and print a summary; writes ``rim_stats/``."""
     parser = argparse.ArgumentParser(
@@ -173,6 +236,29 @@ def main(argv: Sequence[str] | None = None) -> int:
     summary["config"] = asdict(cfg)
     if cfg.figures:
         summary["figures"] = make_figures(rows, cfg.seed, Path(cfg.figures))
+        map_tasks = [
+            {
+                "seed": cfg.seed,
+                "s": float(s),
+                "z": cfg.map_z,
+                "repeats": cfg.repeats,
+                "points": tuple(cfg.map_points),
+            }
+            for s in cfg.map_contexts
+        ]
+        maps = run_all(
+            map_row, map_tasks, workers=cfg.workers or None, scheduler=cfg.scheduler or None
+        )
+        plot_maps(maps, cfg.map_z, cfg.repeats, Path(cfg.figures) / "success-maps.png")
+        summary["maps"] = [
+            {
+                "s": m["s"],
+                "rim_best": float(m["rim"].max()),
+                "rim_area_above_0.9": float((m["rim"] > 0.9).mean()),
+                "projectile_area_above_0.9": float((m["projectile"] > 0.9).mean()),
+            }
+            for m in maps
+        ]
     write_json(out / "summary.json", summary)
     write_json(out / "throws.json", rows)
 

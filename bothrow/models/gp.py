@@ -47,7 +47,7 @@ from gpytorch.likelihoods import BernoulliLikelihood
 from gpytorch.means import ConstantMean
 from gpytorch.mlls import VariationalELBO
 from gpytorch.models import ApproximateGP
-from gpytorch.priors import GammaPrior
+from gpytorch.priors import GammaPrior, NormalPrior
 from gpytorch.variational import CholeskyVariationalDistribution, VariationalStrategy
 from torch import Tensor
 
@@ -100,7 +100,9 @@ class _LatentGP(ApproximateGP):
         dist = CholeskyVariationalDistribution(m, dtype=torch.float64)
         strategy = VariationalStrategy(self, inducing, dist, learn_inducing_locations=False)
         super().__init__(strategy)
-        self.mean_module = ConstantMean()
+        # The prior on the constant keeps a run that starts with failures from driving it to
+        # -infinity (where the probit saturates, gradients vanish and the fit stalls).
+        self.mean_module = ConstantMean(constant_prior=NormalPrior(-1.0, 1.0))
         base: gpytorch.kernels.Kernel
         lengthscale_prior = GammaPrior(3.0, 6.0)
         if kernel == "matern":
@@ -428,15 +430,21 @@ def _elbo(gp: _LatentGP, X: Tensor, y: Tensor) -> Tensor:
     dist = strategy._variational_distribution
     m = dist.variational_mean
     Lq = dist.chol_variational_covar.tril()
-    mean = gp.mean_module.constant + A.mT @ m
+    c = gp.mean_module.constant
+    mean = c + A.mT @ m
     SA = Lq.mT @ A
     var = (os_ - (A * A).sum(0) + (SA * SA).sum(0)).clamp_min(1e-10)
     sign = 2.0 * y - 1.0
     f = mean.unsqueeze(-1) + math.sqrt(2.0) * var.sqrt().unsqueeze(-1) * _GH_X
     loglik = (torch.special.log_ndtr(sign.unsqueeze(-1) * f) @ _GH_W).sum() / math.sqrt(math.pi)
     kl = 0.5 * ((Lq * Lq).sum() + (m * m).sum() - M - torch.log(Lq.diagonal() ** 2).sum())
-    # Gamma(3, 6) on each lengthscale, Gamma(2, 0.5) on the output scale (up to constants).
-    log_prior = (2.0 * torch.log(ls) - 6.0 * ls).sum() + (torch.log(os_) - 0.5 * os_).sum()
+    # Gamma(3, 6) on each lengthscale, Gamma(2, 0.5) on the output scale, N(-1, 1) on the
+    # constant mean (up to additive constants).
+    log_prior = (
+        (2.0 * torch.log(ls) - 6.0 * ls).sum()
+        + (torch.log(os_) - 0.5 * os_).sum()
+        - 0.5 * ((c + 1.0) ** 2).sum()
+    )
     return (loglik - kl + log_prior) / X.shape[0]
 
 

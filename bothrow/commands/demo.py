@@ -211,7 +211,7 @@ def _run(args: argparse.Namespace) -> int:
     try:
         from bothrow.maps import plot_map, uncertainty_map
 
-        m = uncertainty_map(
+        umap = uncertainty_map(
             ctrl,
             n_contexts=81,
             n_action=21,
@@ -219,14 +219,14 @@ def _run(args: argparse.Namespace) -> int:
             seed=args.seed,
             meta={"cell": spec, "command": "bothrow demo"},
         )
-        plot_map(m, out / "uncertainty_map.png", title=f"{preset} after {stats.throws} throws")
+        plot_map(umap, out / "uncertainty_map.png", title=f"{preset} after {stats.throws} throws")
         files["uncertainty_map"] = str(out / "uncertainty_map.png")
         map_summary = {
-            "p_best_mean": float(np.mean(m.probability)),
-            "p_best_min": float(np.min(m.probability)),
+            "p_best_mean": float(np.mean(umap.probability)),
+            "p_best_min": float(np.min(umap.probability)),
             "band_width_mean": None
-            if m.lower is None or m.upper is None
-            else float(np.mean(m.upper - m.lower)),
+            if umap.lower is None or umap.upper is None
+            else float(np.mean(umap.upper - umap.lower)),
         }
     except Exception as exc:  # noqa: BLE001 - the demo's other results still stand
         log.warning("uncertainty map failed: %r", exc)

@@ -297,6 +297,7 @@ class RimCell:
                 "tunnelling through a wall: lower dt or thicken the walls"
             )
         self._world, self._rim = self._build_world()
+        self._live: list[Any] = []
         self._gripper = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
         w, th = 0.5 * c.palm_width, c.palm_thickness
         self._palm = pymunk.Poly(self._gripper, [(-w, 0.0), (w, 0.0), (w, th), (-w, th)])
@@ -305,6 +306,12 @@ class RimCell:
         self._palm.collision_type = _PALM
 
     # -- the world -------------------------------------------------------------------------
+
+    def _clear(self) -> None:
+        """Take the last stone (and the palm) out of the world, even after an interrupted run."""
+        if self._live:
+            self._world.remove(*self._live)
+            self._live = []
 
     def _build_world(self) -> tuple[pymunk.Space, _Contacts]:
         c = self.config
@@ -408,7 +415,9 @@ class RimCell:
         body.velocity = (velocity[0], velocity[1] - 0.5 * c.gravity * c.dt)
         body.angle = draw.angle if angle is None else angle
         body.angular_velocity = draw.spin if spin is None else spin
+        self._clear()
         self._world.add(body, stone)
+        self._live = [body, stone]
         self._rim.count = 0
         n = int(math.ceil(duration / c.dt))
         out = np.empty((n + 1, 6))
@@ -416,7 +425,7 @@ class RimCell:
             if i:
                 self._world.step(c.dt)
             out[i] = (*body.position, *body.velocity, body.angle, body.angular_velocity)
-        self._world.remove(body, stone)
+        self._clear()
         m, inertia = body.mass, body.moment
         energy = (
             0.5 * m * (out[:, 2] ** 2 + out[:, 3] ** 2)
@@ -579,9 +588,11 @@ class RimCell:
         grip = self._gripper
         grip.position = (gx[0], gh[0])
         grip.velocity = (0.0, 0.0)
+        self._clear()
         world.add(body, stone)
         if c.gripper_contact:
             world.add(grip, self._palm)
+        self._live = [body, stone, *((grip, self._palm) if c.gripper_contact else ())]
         self._rim.count = 0
         self._rim.palm = 0
 
@@ -671,9 +682,7 @@ class RimCell:
         if decided is None:
             decided, rim, was_in = near_in < x < far_in and h < rim_h, self._rim.count, entered
             logger.debug("throw reached the %.1f s time limit at x=%.3f h=%.3f", c.time_limit, x, h)
-        world.remove(body, stone)
-        if c.gripper_contact:
-            world.remove(grip, self._palm)
+        self._clear()
 
         if decided:
             reason = "rim-in" if rim else "direct"

@@ -11,8 +11,9 @@ delivers bit-identical frames (a frozen driver: a real sensor's noise never repe
 of a few reference frames taken just before the throw against the median of a few frames after
 the stone settled, both smoothed; the current image is rescaled per channel to the reference's
 brightness (slow lighting drift), then the largest per-channel absolute difference is
-thresholded, opened and closed, and the largest blob's area decides. Stones already in the
-bucket are in the reference and do not count again.
+thresholded with hysteresis (a blob of weakly changed pixels counts when it holds surely changed
+ones, cleaned by an opening and a closing), and the largest blob's area decides. Stones already
+in the bucket are in the reference and do not count again.
 """
 
 from __future__ import annotations
@@ -259,7 +260,11 @@ class DetectorConfig:
 
     Args:
         roi: Bucket region ``(x, y, w, h)`` in pixels; None for the whole frame.
-        threshold: Grey-level change that marks a pixel as changed (after smoothing).
+        threshold: Grey-level change that marks a pixel as surely changed (after smoothing):
+            every object blob must hold at least one such pixel.
+        low_ratio: Hysteresis: pixels changed by ``low_ratio * threshold`` or more belong to a
+            blob when connected to a surely changed pixel, so a low-contrast object counts
+            with its whole area, not only its edges.
         min_area: Smallest changed blob, px^2, that counts as a new object.
         pyramid: Halvings of the resolution (``cv2.pyrDown``, itself a 5x5 Gaussian
             smoothing) before the difference: less sensor noise and a quarter of the work each.
@@ -276,6 +281,7 @@ class DetectorConfig:
 
     roi: tuple[int, int, int, int] | None = None
     threshold: float = 25.0
+    low_ratio: float = 0.5
     min_area: float = 150.0
     pyramid: int = 1
     smooth: float = 0.0
@@ -294,6 +300,8 @@ class DetectorConfig:
             if roi[0] < 0 or roi[1] < 0 or roi[2] < 1 or roi[3] < 1:
                 raise InvalidInput(f"roi {self.roi!r} needs x, y >= 0 and w, h >= 1")
             object.__setattr__(self, "roi", tuple(int(v) for v in roi))
+        if not (isinstance(self.low_ratio, (int, float)) and 0 < self.low_ratio <= 1):
+            raise InvalidInput(f"detector low_ratio={self.low_ratio!r} not in (0, 1]")
         for name in ("threshold", "min_area", "smooth"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
@@ -464,11 +472,19 @@ class BucketDetector:
             cur = cv2.multiply(cur, (*gain, 0.0))
         b, g_, r_ = cv2.split(cv2.subtract(cv2.absdiff(cur, ref), saturated))
         diff = cv2.max(cv2.max(b, g_), r_)
-        _, mask = cv2.threshold(diff, self.config.threshold, 255, cv2.THRESH_BINARY)
+        c = self.config
+        _, sure = cv2.threshold(diff, c.threshold, 255, cv2.THRESH_BINARY)
         if self._open_k is not None:
-            mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, self._open_k)
+            sure = cv2.morphologyEx(sure, cv2.MORPH_OPEN, self._open_k)
+        _, mask = cv2.threshold(diff, c.low_ratio * c.threshold, 255, cv2.THRESH_BINARY)
         if self._close_k is not None:
             mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, self._close_k)
+        # Hysteresis: keep the weakly changed regions that hold a surely changed pixel.
+        n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+        seeded = np.unique(labels[sure > 0])
+        seeded = seeded[seeded > 0]
+        if seeded.size < n - 1:
+            mask = np.where(np.isin(labels, seeded), np.uint8(255), np.uint8(0))
         return diff, mask, gain
 
     def decide(
@@ -489,13 +505,14 @@ class BucketDetector:
             InvalidInput: For malformed frames or a ROI that does not fit them.
         """
         diff, mask, gain = self.difference(before, after)
-        contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        _, _, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
         px = 4.0**self.config.pyramid  # full-resolution pixels per reduced pixel
-        areas = sorted((px * float(cv2.contourArea(c)) for c in contours), reverse=True)
+        areas = sorted((px * float(a) for a in stats[1:, cv2.CC_STAT_AREA]), reverse=True)
         largest = areas[0] if areas else 0.0
         blobs = tuple(a for a in areas if a >= self.config.min_area)
         path = None
         if evidence is not None:
+            contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
             path = str(self._write_evidence(evidence, after, contours, mask, bool(blobs), largest))
         return Detection(bool(blobs), largest, blobs, gain, path)
 
@@ -512,7 +529,7 @@ class BucketDetector:
         path.parent.mkdir(parents=True, exist_ok=True)
         view = self._crop(_median(self._check(after, "after"))).copy()
         up = 2**self.config.pyramid
-        big = [up * c for c in contours if up * up * cv2.contourArea(c) >= self.config.min_area]
+        big = [up * c for c in contours]
         cv2.drawContours(view, big, -1, (0, 255, 0) if present else (0, 0, 255), 2)
         label = f"{'IN' if present else 'OUT'} area={area:.0f}px thr={self.config.threshold:g}"
         cv2.putText(view, label, (8, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 255, 255), 2)

@@ -333,8 +333,10 @@ def calibration(
     Returns:
         ``n``; ``mae`` (mean absolute error); ``max_abs_error``; ``bias`` (mean of predicted
         minus true); and with a band, ``coverage`` (fraction of points whose true probability
-        lies inside the band), ``coverage_tol`` (within ``tolerance`` of it), ``tolerance``
-        and ``mean_band_width``. The coverages are None without a band.
+        lies inside the band), ``coverage_tol`` (within ``tolerance`` of it), ``tolerance``,
+        ``coverage_interior`` over the ``n_interior`` points whose truth lies in (0.05, 0.95)
+        (where a probit band can cover it) and ``mean_band_width``. The coverages are None
+        without a band.
 
     Example:
         >>> import numpy as np
@@ -356,12 +358,18 @@ def calibration(
         "coverage": None,
         "coverage_tol": None,
         "tolerance": float(tolerance),
+        "coverage_interior": None,
+        "n_interior": 0,
     }
     if lower is not None and upper is not None:
         lo = np.asarray(lower, dtype=np.float64).ravel()
         hi = np.asarray(upper, dtype=np.float64).ravel()
-        out["coverage"] = float(np.mean((t >= lo) & (t <= hi)))
+        inside = (t >= lo) & (t <= hi)
+        out["coverage"] = float(np.mean(inside))
         out["coverage_tol"] = float(np.mean((t >= lo - tolerance) & (t <= hi + tolerance)))
+        interior = (t > 0.05) & (t < 0.95)
+        out["n_interior"] = int(interior.sum())
+        out["coverage_interior"] = float(np.mean(inside[interior])) if interior.any() else None
         out["mean_band_width"] = float(np.mean(hi - lo))
     return out
 

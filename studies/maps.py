@@ -124,7 +124,66 @@ def run_study(cfg: MapsConfig) -> dict[str, Any]:
             summary["checkpoints"].append(s)
             _report(s)
     write_json(out / "summary.json", summary)
+    table = calibration_table(out)
+    (out / "calibration.md").write_text(table + "\n")
+    print(table)
     return summary
+
+
+def _column(rows: list[dict[str, str]], name: str) -> Any:
+    import numpy as np
+
+    return np.asarray([float(r[name]) if r[name] != "" else np.nan for r in rows])
+
+
+def calibration_table(folder: str | Path) -> str:
+    """The calibration of every checkpoint in a study folder, as a Markdown table.
+
+    Recomputed from the saved ``map.csv`` and ``heat.csv`` (so the table and the data agree),
+    with the tolerance recorded in each checkpoint's ``summary.json``.
+    """
+    import csv
+    import json
+
+    import numpy as np
+
+    from bothrow.maps import band_name, calibration
+
+    rows_out = [
+        "| throws | where | points | MAE | bias | band | coverage | coverage (tolerance) "
+        "| coverage, truth in (0.05, 0.95) | mean band width |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for sub in sorted(Path(folder).iterdir(), key=lambda p: (len(p.name), p.name)):
+        if not (sub / "summary.json").exists():
+            continue
+        s = json.loads((sub / "summary.json").read_text())
+        tol = s["calibration"]["best_action"]["tolerance"]
+        for label, name in (("greedy action", "map.csv"), ("heat maps", "heat.csv")):
+            with open(sub / name, newline="") as fh:
+                rows = list(csv.DictReader(fh))
+            truth = _column(rows, "true_probability")
+            keep = np.isfinite(truth)
+            if not keep.any():
+                continue
+            c = calibration(
+                _column(rows, "probability")[keep],
+                truth[keep],
+                _column(rows, "lower")[keep] if rows[0]["lower"] != "" else None,
+                _column(rows, "upper")[keep] if rows[0]["upper"] != "" else None,
+                tol,
+            )
+
+            def pct(v: float | None) -> str:
+                return "-" if v is None else f"{100 * v:.0f}%"
+
+            rows_out.append(
+                f"| {s['n_observations']} | {label} | {c['n']} | {c['mae']:.3f} | "
+                f"{c['bias']:+.3f} | {band_name(s['level'])} | {pct(c['coverage'])} | "
+                f"{pct(c['coverage_tol'])} (±{tol:.3f}) | {pct(c['coverage_interior'])} "
+                f"(n = {c['n_interior']}) | {c.get('mean_band_width', float('nan')):.2f} |"
+            )
+    return "\n".join(rows_out)
 
 
 def _report(s: dict[str, Any]) -> None:
@@ -155,8 +214,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         prog="bothrow study maps", description=__doc__.split("\n\n")[0] if __doc__ else None
     )
     add_dataclass_arguments(parser, MapsConfig)
-    args = parser.parse_args(argv)
-    run_study(MapsConfig(**vars(args)))
+    parser.add_argument(
+        "--table-only",
+        action="store_true",
+        help="only print the calibration table of an existing OUT/maps-CELL folder",
+    )
+    args = vars(parser.parse_args(argv))
+    if args.pop("table_only"):
+        print(calibration_table(Path(args["out"]) / f"maps-{args['cell']}"))
+        return 0
+    run_study(MapsConfig(**args))
     return 0
 
 

@@ -173,6 +173,7 @@ def test_calibration_hand_computed() -> None:
     assert c["bias"] == pytest.approx((-0.1 + 0 + 0.2 + 0) / 4)
     assert c["coverage"] == pytest.approx(0.5)  # 0.6 > 0.55 and 0.0 < 0.005
     assert c["coverage_tol"] == pytest.approx(0.75)  # 0.0 is within 0.01 of 0.005
+    assert c["n_interior"] == 2 and c["coverage_interior"] == pytest.approx(0.5)
     assert c["mean_band_width"] == pytest.approx((0.15 + 0.15 + 0.395 + 0.1) / 4)
     with pytest.raises(InvalidInput, match="must be equal"):
         maps.calibration(np.zeros(3), np.zeros(2))

@@ -1,0 +1,53 @@
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from bothrow.cli import build_parser, main
+
+
+def test_emulate_and_camera_are_registered():
+    args = build_parser().parse_args(
+        ["emulate", "--sim", "rim", "--port", "5600", "--fault", "nak:0.5", "--fault", "freeze"]
+    )
+    assert args.sim == "rim" and args.port == 5600 and args.fault == ["nak:0.5", "freeze"]
+    args = build_parser().parse_args(
+        ["camera", "calibrate", "--source", "0", "--out", "c.json", "--roi", "1,2,3,4"]
+    )
+    assert args.roi == (1, 2, 3, 4)
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(
+            ["camera", "calibrate", "--source", "0", "--out", "c.json", "--roi", "1,2,3"]
+        )
+
+
+def test_emulate_refuses_remote_host_without_flag(capsys):
+    assert main(["emulate", "--host", "192.0.2.1", "--port", "0"]) == 1
+    assert "allow_remote" in capsys.readouterr().err
+
+
+def test_calibrate_and_snapshot_from_the_emulator_stream(emulator, tmp_path):
+    out = tmp_path / "camera.json"
+    assert (
+        main(
+            [
+                "camera",
+                "calibrate",
+                "--source",
+                emulator.camera_url,
+                "--out",
+                str(out),
+                "--roi",
+                "40,29,560,422",
+                "--frames",
+                "6",
+            ]
+        )
+        == 0
+    )
+    cfg = json.loads(out.read_text())
+    assert cfg["roi"] == [40, 29, 560, 422] and cfg["threshold"] >= 20
+    snap = tmp_path / "bucket.png"
+    assert main(["camera", "snapshot", "--source", emulator.camera_url, "--out", str(snap)]) == 0
+    assert snap.stat().st_size > 1000

@@ -7,7 +7,8 @@ touch the rim and how those end, the share the gripper's palm touches, and how o
 world and the projectile model (same context, action and delay) agree.
 
 With ``--figures DIR`` it also replays one throw of each kind (direct, rim-in, rim-out) with
-recording on and writes strobe pictures (PNG) and a GIF of the rim bounce-in there, and maps of
+recording on and writes strobe pictures (PNG) and a GIF of the rim bounce-in there, the bucket
+camera's view of the first dozen successes at their rest poses, and maps of
 the success probability over ``(t, y)`` at a fixed ``z`` for a few contexts, in the rim world
 (``success_probability`` with ``--repeats`` common draws) beside the projectile model (exact).
 
@@ -158,6 +159,27 @@ def make_figures(rows: list[dict[str, Any]], seed: int, folder: Path) -> dict[st
                 )
                 render.save_gif(frames, folder / "throw.gif", fps=20)
             break
+    # the bucket camera after the first dozen successes, each at its simulated rest pose
+    for row in [r for r in rows if r["code"] == 1][:12]:
+        s, a, draw = sample_throw(cell, seed, row["i"])
+        r, _ = cell.run(s, a, draw, settle=True)
+        cell.bucket.append(
+            {
+                "x": r.details["rest_x"],
+                "seed": len(cell.bucket),
+                "vertices": r.details["stone_vertices"],
+                "angle": r.details["rest_angle"],
+            }
+        )
+    try:
+        import cv2
+
+        view = cell.bucket_view(
+            rng=np.random.default_rng(seed), width=400, height=300, noise_std=0.5
+        )
+        cv2.imwrite(str(folder / "bucket.png"), view, [cv2.IMWRITE_PNG_COMPRESSION, 9])
+    except ImportError:  # pragma: no cover - sims.bucket_view is optional here
+        pass
     return picked
 
 

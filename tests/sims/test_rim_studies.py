@@ -20,6 +20,7 @@ def test_rim_stats_smoke(tmp_path, capsys):
     for kind in summary["figures"]:
         assert (figs / f"{kind}.png").stat().st_size > 0
     assert (figs / "success-maps.png").stat().st_size > 0
+    assert (figs / "bucket.png").stat().st_size > 0
     assert [m["s"] for m in summary["maps"]] == [0.0, 0.2]
     assert (tmp_path / "rim_stats" / "command.txt").exists()
     assert "touch the rim" in capsys.readouterr().out

@@ -62,8 +62,11 @@ def _drop_empty_globs(app: object, docname: str, source: list[str]) -> None:
             in_toctree = True
         elif in_toctree and stripped.startswith("```"):
             in_toctree = False
-        elif in_toctree and stripped and not stripped.startswith(":") and any(
-            c in stripped for c in "*?["
+        elif (
+            in_toctree
+            and stripped
+            and not stripped.startswith(":")
+            and any(c in stripped for c in "*?[")
         ):
             if not any(p != DOCS / f"{root_doc}.md" for p in DOCS.glob(stripped + ".md")):
                 continue

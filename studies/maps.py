@@ -78,7 +78,7 @@ def run_study(cfg: MapsConfig) -> dict[str, Any]:
     write_json(out / "config.json", cfg)
     cell = open_cell(f"sim:{cfg.cell}", seed=cfg.seed)
     found = truth_of(cell, cfg.truth_repeats, cfg.seed)
-    truth, tolerance = found if found is not None else (None, 0.01)
+    truth, tolerance, _ = found if found is not None else (None, 0.01, True)
     ctrl = Controller.preset(
         cfg.preset, seed=cfg.seed, space=cell.space, refit_every=cfg.refit_every
     )

@@ -60,13 +60,17 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--truth-repeats", type=int, default=64, help="throws per point of a Monte Carlo truth"
     )
     out.add_argument(
-        "--no-heat-truth", action="store_true", help="truth on the greedy-action curve only"
+        "--heat-truth",
+        choices=("auto", "on", "off"),
+        default="auto",
+        help="truth on the heat maps too: auto = only for an exact truth (a Monte Carlo truth "
+        "there costs heat-contexts x heat-actions x 3 x truth-repeats simulated throws)",
     )
     p.set_defaults(func=_run, _parser=p)
 
 
-def truth_of(cell: Any, repeats: int = 64, seed: int = 0) -> tuple[Any, float] | None:
-    """The true success probability of a simulated cell, and the tolerance of its coverage.
+def truth_of(cell: Any, repeats: int = 64, seed: int = 0) -> tuple[Any, float, bool] | None:
+    """A simulated cell's true success probability, its coverage tolerance, and whether exact.
 
     An exact ``success_probability(S, A)`` (the projectile world) gets a tolerance of 0.01; a
     Monte Carlo one (``success_probability(S, A, repeats, seed)``, the rim world) is called with
@@ -79,7 +83,7 @@ def truth_of(cell: Any, repeats: int = 64, seed: int = 0) -> tuple[Any, float] |
         seed: Seed of its draws.
 
     Returns:
-        ``(truth, tolerance)`` or None.
+        ``(truth, tolerance, exact)`` or None.
     """
     fn = getattr(cell, "success_probability", None)
     if fn is None:
@@ -90,8 +94,8 @@ def truth_of(cell: Any, repeats: int = 64, seed: int = 0) -> tuple[Any, float] |
         def truth(S: Any, A: Any) -> Any:
             return fn(S, A, repeats=repeats, seed=seed)
 
-        return truth, 0.5 / float(repeats) ** 0.5
-    return fn, 0.01
+        return truth, 0.5 / float(repeats) ** 0.5, False
+    return fn, 0.01, True
 
 
 def _fresh(args: argparse.Namespace, preset: str) -> tuple[Any, Any, dict[str, Any]]:
@@ -152,11 +156,12 @@ def _run(args: argparse.Namespace) -> int:
         )
     if not ctrl.model.is_fitted:
         raise InvalidInput("the run has no known outcomes to fit a model on")
-    truth, tol = None, 0.01
+    truth, tol, exact = None, 0.01, False
     if cell is not None and not args.no_truth:
         found = truth_of(cell, args.truth_repeats, args.seed)
         if found is not None:
-            truth, tol = found
+            truth, tol, exact = found
+    heat_truth = args.heat_truth == "on" or (args.heat_truth == "auto" and exact)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     m = maps.uncertainty_map(
@@ -167,7 +172,7 @@ def _run(args: argparse.Namespace) -> int:
         truth_tolerance=tol,
         n_action=args.heat_actions,
         n_heat_contexts=args.heat_contexts,
-        heat_truth=not args.no_heat_truth,
+        heat_truth=heat_truth,
         seed=args.seed,
         meta=meta,
     )

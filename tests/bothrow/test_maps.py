@@ -252,14 +252,15 @@ def test_truth_of_cells() -> None:
     from bothrow.commands.map import truth_of
 
     cell = ProjectileCell(seed=0)
-    truth, tol = truth_of(cell)
-    assert truth == cell.success_probability and tol == 0.01
+    truth, tol, exact = truth_of(cell)
+    assert truth == cell.success_probability and tol == 0.01 and exact
 
     class MonteCarlo:
         def success_probability(self, S, A, repeats=32, seed=0):
             return np.full(len(S), repeats / 100.0)
 
-    truth, tol = truth_of(MonteCarlo(), repeats=25)
+    truth, tol, exact = truth_of(MonteCarlo(), repeats=25)
+    assert not exact
     assert truth(np.zeros(2), np.zeros((2, 3))).tolist() == [0.25, 0.25]
     assert tol == pytest.approx(0.1)
     assert truth_of(object()) is None

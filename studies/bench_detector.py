@@ -16,7 +16,7 @@ from __future__ import annotations
 import argparse
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import cv2
@@ -141,13 +141,20 @@ def main(argv: list[str] | None = None) -> int:
     cv2.setNumThreads(cfg.threads)
     before, after, _ = trial(np.random.default_rng(cfg.seed + 1), cfg, True)
     times = {}
-    for label, b, a in (("decision", before, after), ("pair", before[:1], after[:1])):
+    full = BucketDetector(replace(det_cfg, roi=None))  # the whole 640x480 frame, no ROI
+    runs = (
+        ("decision", det, before, after),
+        ("pair", det, before[:1], after[:1]),
+        ("full_decision", full, before, after),
+        ("full_pair", full, before[:1], after[:1]),
+    )
+    for label, d, b, a in runs:
         for _ in range(10):
-            det.decide(b, a)
+            d.decide(b, a)
         wall, cpu = [], []
         for _ in range(cfg.timing_repeats):
             t, c = time.perf_counter(), time.thread_time()
-            det.decide(b, a)
+            d.decide(b, a)
             cpu.append(time.thread_time() - c)
             wall.append(time.perf_counter() - t)
         # Thread CPU time is the cost on one core whatever else runs on the machine; wall time
@@ -185,6 +192,11 @@ def main(argv: list[str] | None = None) -> int:
         "per_frame_ms_median": 1e3 * float(np.median(per_frame)),
         "pair_ms_median": 1e3 * float(np.median(times["pair"])),
         "pair_ms_p99": 1e3 * float(np.percentile(times["pair"], 99)),
+        "full_frame_decision_ms_median": 1e3 * float(np.median(times["full_decision"])),
+        "full_frame_per_frame_ms_median": 1e3
+        * float(np.median(times["full_decision"] / (2 * cfg.frames))),
+        "full_frame_pair_ms_median": 1e3 * float(np.median(times["full_pair"])),
+        "full_frame_pair_ms_p99": 1e3 * float(np.percentile(times["full_pair"], 99)),
         "jpeg_decode_ms_median": 1e3 * float(np.median(decode)),
         "opencv_threads": cfg.threads,
         "misses": misses,
@@ -210,6 +222,12 @@ def main(argv: list[str] | None = None) -> int:
         f"median {result['decision_ms_median']:.2f} ms (p99 {result['decision_ms_p99']:.2f}), "
         f"{result['per_frame_ms_median']:.2f} ms per frame; one frame pair median "
         f"{result['pair_ms_median']:.2f} ms (p99 {result['pair_ms_p99']:.2f})"
+    )
+    print(
+        f"same on the whole 640x480 frame (no ROI): decision "
+        f"{result['full_frame_decision_ms_median']:.2f} ms, "
+        f"{result['full_frame_per_frame_ms_median']:.2f} ms per frame; one pair "
+        f"{result['full_frame_pair_ms_median']:.2f} ms (p99 {result['full_frame_pair_ms_p99']:.2f})"
     )
     print(
         f"for comparison, decoding one 640x480 JPEG frame: {result['jpeg_decode_ms_median']:.2f} ms"

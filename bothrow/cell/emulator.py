@@ -20,6 +20,7 @@ import logging
 import socket
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -38,6 +39,8 @@ __all__ = ["EmulatedThrow", "Emulator", "Faults"]
 log = logging.getLogger(__name__)
 
 FAULTS = ("drop", "delay_ack", "garbage", "nak", "freeze", "stall")
+#: Entries kept in each of the emulator's logs (throws, received lines, published objects).
+LOG_SIZE = 100_000
 
 
 @dataclass
@@ -209,9 +212,10 @@ class Emulator:
         root = np.random.SeedSequence(self.seed)
         r_feed, r_cam, r_fault = (np.random.default_rng(s) for s in root.spawn(3))
         self._feed_rng, self._cam_rng, self._fault_rng = r_feed, r_cam, r_fault
-        self.throws: list[EmulatedThrow] = []
-        self.received: list[str] = []
-        self.published: list[tuple[int, float]] = []
+        # Logs for tests and inspection, bounded so a long-running emulator does not grow.
+        self.throws: deque[EmulatedThrow] = deque(maxlen=LOG_SIZE)
+        self.received: deque[str] = deque(maxlen=LOG_SIZE)
+        self.published: deque[tuple[int, float]] = deque(maxlen=LOG_SIZE)
         self._sim_lock = threading.Lock()
         self._stop = threading.Event()
         self._frame_cond = threading.Condition()

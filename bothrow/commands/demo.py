@@ -64,7 +64,6 @@ def _open_world(spec: str, seed: int) -> tuple[Any, str]:
     except (InvalidInput, ImportError) as exc:
         if spec == "sim:projectile":
             raise
-        log.warning("%s is not available (%s): the demo runs on sim:projectile", spec, exc)
         print(
             f"bothrow demo: {spec} is not available ({exc}); running on sim:projectile instead",
             file=sys.stderr,

@@ -25,7 +25,6 @@ import argparse
 import base64
 import json
 import os
-import re
 import shutil
 import socket
 import struct
@@ -157,6 +156,7 @@ class Browser:
 
     def __init__(self, executable: str, width: int = 1280, height: int = 900) -> None:
         self.profile = tempfile.mkdtemp(prefix="bothrow-chromium-")
+        self._log = open(Path(self.profile) / "chromium.log", "w")
         self.proc = subprocess.Popen(
             [
                 executable,
@@ -167,9 +167,15 @@ class Browser:
                 "about:blank",
             ],
             stdout=subprocess.DEVNULL,
-            stderr=subprocess.PIPE,
-            text=True,
+            stderr=self._log,
         )
+        try:
+            self._connect(width, height)
+        except BaseException:
+            self._stop()
+            raise
+
+    def _connect(self, width: int, height: int) -> None:
         port = self._port()
         deadline = time.time() + 30
         pages: list[dict[str, Any]] = []
@@ -194,20 +200,17 @@ class Browser:
         )
 
     def _port(self) -> int:
-        assert self.proc.stderr is not None
+        # With port 0 Chromium picks a free port and writes it to DevToolsActivePort.
+        active = Path(self.profile) / "DevToolsActivePort"
         deadline = time.time() + 60
-        lines = []
-        while time.time() < deadline:
-            line = self.proc.stderr.readline()
-            if not line:
-                if self.proc.poll() is not None:
-                    break
-                continue
-            lines.append(line)
-            found = re.search(r"DevTools listening on ws://[^:]+:(\d+)/", line)
-            if found:
-                return int(found.group(1))
-        raise RuntimeError("Chromium did not start its DevTools server:\n" + "".join(lines[-20:]))
+        while time.time() < deadline and self.proc.poll() is None:
+            if active.exists():
+                first = active.read_text().splitlines()[:1]
+                if first and first[0].isdigit():
+                    return int(first[0])
+            time.sleep(0.1)
+        log = (Path(self.profile) / "chromium.log").read_text(errors="replace")
+        raise RuntimeError("Chromium did not start its DevTools server:\n" + log[-2000:])
 
     def call(self, method: str, **params: Any) -> dict[str, Any]:
         """Send a command and wait for its result (events that arrive meanwhile are kept)."""
@@ -263,15 +266,21 @@ class Browser:
 
     def close(self) -> None:
         """Stop the browser and remove its profile."""
-        try:
-            self.ws.close()
-        finally:
+        self._stop()
+
+    def _stop(self) -> None:
+        ws = getattr(self, "ws", None)
+        if ws is not None:
+            ws.close()
+        if self.proc.poll() is None:
             self.proc.terminate()
             try:
                 self.proc.wait(timeout=10)
             except subprocess.TimeoutExpired:
                 self.proc.kill()
-            shutil.rmtree(self.profile, ignore_errors=True)
+                self.proc.wait()
+        self._log.close()
+        shutil.rmtree(self.profile, ignore_errors=True)
 
 
 def pages_of(site: Path) -> list[Path]:

@@ -58,7 +58,7 @@ class ProbitBALD(AcquisitionFunction):
     def __init__(self, model: SuccessModel) -> None:
         super().__init__(model=model)  # type: ignore[arg-type]
 
-    @t_batch_mode_transform(expected_q=1)
+    @t_batch_mode_transform(expected_q=1)  # type: ignore[arg-type]
     def forward(self, X: Tensor) -> Tensor:
         """Evaluate the information at each of the ``b`` points."""
         mean, std = self.model.latent(X.squeeze(-2))  # type: ignore[operator]

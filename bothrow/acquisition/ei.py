@@ -55,7 +55,7 @@ class ProbabilityEI(AcquisitionFunction):
         self.contexts = contexts.to(torch.float64).reshape(incumbents.shape[0], -1)
         self.incumbents = incumbents.to(torch.float64).reshape(-1)
 
-    @t_batch_mode_transform(expected_q=1)
+    @t_batch_mode_transform(expected_q=1)  # type: ignore[arg-type]
     def forward(self, X: Tensor) -> Tensor:
         """Evaluate EI at each of the ``b`` points."""
         flat = X.squeeze(-2)

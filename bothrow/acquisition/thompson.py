@@ -40,10 +40,10 @@ class PathSample(AcquisitionFunction):
 
             with torch.random.fork_rng():
                 torch.manual_seed(int(torch.randint(2**31, (1,), generator=generator)))
-                paths = draw_matheron_paths(model, sample_shape=torch.Size([1]))  # type: ignore[arg-type]
+                paths = draw_matheron_paths(model, sample_shape=torch.Size([1]))
             self.path = lambda X: paths(X).reshape(X.shape[:-1])
 
-    @t_batch_mode_transform(expected_q=1)
+    @t_batch_mode_transform(expected_q=1)  # type: ignore[arg-type]
     def forward(self, X: Tensor) -> Tensor:
         """Evaluate the sampled function at each of the ``b`` points."""
         return self.path(X.squeeze(-2))

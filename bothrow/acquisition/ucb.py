@@ -29,7 +29,7 @@ class LatentUCB(AcquisitionFunction):
         super().__init__(model=model)  # type: ignore[arg-type]
         self.kappa = float(kappa)
 
-    @t_batch_mode_transform(expected_q=1)
+    @t_batch_mode_transform(expected_q=1)  # type: ignore[arg-type]
     def forward(self, X: Tensor) -> Tensor:
         """Evaluate the bound at each of the ``b`` points (queried flat: ``b x d``)."""
         mean, std = self.model.latent(X.squeeze(-2))  # type: ignore[operator]

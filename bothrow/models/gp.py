@@ -316,17 +316,17 @@ class GPClassifier(ApproximateGPyTorchModel, SuccessModel):
         """
         c = self._cache
         d = self.dim
-        kw = {"generator": generator, "dtype": torch.float64}
-        z = torch.randn(num_features, d, **kw)
+        f64 = torch.float64
+        z = torch.randn(num_features, d, generator=generator, dtype=f64)
         if c["matern"]:
             # Student-t(5) frequencies: a normal scaled by 1/sqrt(Gamma(5/2, rate 5/2)).
-            chi2 = (torch.randn(num_features, 5, **kw) ** 2).sum(-1)
+            chi2 = (torch.randn(num_features, 5, generator=generator, dtype=f64) ** 2).sum(-1)
             z = z / torch.sqrt(chi2 / 5.0).unsqueeze(-1)
         omega = z / c["lengthscale"].reshape(1, d)
-        phase = 2.0 * math.pi * torch.rand(num_features, **kw)
+        phase = 2.0 * math.pi * torch.rand(num_features, generator=generator, dtype=f64)
         scale = torch.sqrt(2.0 * c["outputscale"] / num_features)
-        theta = torch.randn(num_features, **kw)
-        eps = torch.randn(c["Z"].shape[0], **kw)
+        theta = torch.randn(num_features, generator=generator, dtype=f64)
+        eps = torch.randn(int(c["Z"].shape[0]), generator=generator, dtype=f64)
 
         def prior(X: Tensor) -> Tensor:
             return scale * torch.cos(X @ omega.mT + phase) @ theta

@@ -8,7 +8,7 @@ once, on static frames at the worst noise level, and then decides every trial. P
 false-positive and false-negative rates (with 95% Wilson upper bounds) and the detector's cost
 per 640x480 frame on one OpenCV thread.
 
-Run: ``python -m studies.bench_detector --trials 2000`` (or ``bothrow study bench_detector``).
+Run: ``python -m studies.bench_detector --trials 2000``.
 """
 
 from __future__ import annotations

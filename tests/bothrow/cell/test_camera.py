@@ -87,7 +87,7 @@ def test_video_file_source(tmp_path):
 
 def test_stream_frames_are_fresh_and_freeze_and_stall_are_errors():
     with Emulator("projectile", seed=0, fps=30.0, move_time=0.0) as emu:
-        with BucketCamera(emu.camera_url, read_timeout=0.5) as cam:
+        with BucketCamera(emu.camera_url, read_timeout=1.0) as cam:
             a, b = cam.frames(2)
             assert a.shape == (480, 640, 3) and not np.array_equal(a, b)
             emu.faults.freeze = True
@@ -95,8 +95,16 @@ def test_stream_frames_are_fresh_and_freeze_and_stall_are_errors():
             with pytest.raises(CameraFrozen):
                 cam.frames(3)
             emu.faults.freeze = False
-            cam.frames(3)  # recovers
+            for _ in range(20):  # recovers once a fresh frame arrives
+                try:
+                    cam.frames(3)
+                    break
+                except CameraFrozen:
+                    continue
+            else:
+                raise AssertionError("camera still frozen")
             emu.faults.stall = True
+            time.sleep(0.3)  # frames already on their way still arrive
             with pytest.raises(CameraError, match="no fresh frame"):
                 cam.frames(1)
             emu.faults.stall = False

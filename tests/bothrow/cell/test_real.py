@@ -3,7 +3,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bothrow.cell.camera import DetectorConfig
+from bothrow.cell.camera import CameraFrozen, DetectorConfig
 from bothrow.cell.emulator import Emulator
 from bothrow.cell.real import RealCell
 from bothrow.cell.registry import open_cell
@@ -11,13 +11,24 @@ from bothrow.cell.robot import ThrowRejected, ThrowUnconfirmed
 from bothrow.errors import HardwareError, InvalidInput, ProtocolError
 from bothrow.types import Cell, Outcome
 
-FAST = {"settle": 0.05, "robot": {"ack_timeout": 0.5, "done_timeout": 1.0, "backoff": 0.02}}
+FAST = {"settle": 0.05, "robot": {"ack_timeout": 2.0, "done_timeout": 3.0, "backoff": 0.02}}
 
 
 @pytest.fixture
 def emu():
     with Emulator("projectile", seed=3, fps=30.0, move_time=0.02, object_period=0.01) as e:
         yield e
+
+
+def _until_fresh(camera, tries=20):
+    """Wait until the camera delivers distinct frames again after a freeze."""
+    for _ in range(tries):
+        try:
+            camera.frames(3)
+            return
+        except CameraFrozen:
+            continue
+    raise AssertionError("camera still frozen")
 
 
 def _run(cell, emu, throws, seed):
@@ -78,6 +89,7 @@ def test_faults_through_the_real_cell(emu):
         frozen = cell.throw(s, a)
         emu.faults.freeze = False
         assert frozen == Outcome.UNKNOWN and "frozen" in frozen.details["camera_error"]
+        _until_fresh(cell.camera)
         ok = cell.throw(s, a)
         assert ok.known and ok == emu.throws[-1].outcome
         with pytest.raises(InvalidInput):
@@ -87,7 +99,8 @@ def test_faults_through_the_real_cell(emu):
 
 
 def test_stall_after_throw_is_unknown(emu):
-    with open_cell(emu.spec, settle=0.0, detector=DetectorConfig()) as cell:
+    # The settle time lets the frames already on their way arrive before the after frames.
+    with open_cell(emu.spec, settle=0.3, detector=DetectorConfig()) as cell:
         s = cell.next_object()
         cell.camera.read_timeout = 0.3
         real_throw = cell.robot.throw

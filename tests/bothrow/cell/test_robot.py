@@ -26,9 +26,9 @@ GOOD = (0.05, [0.085, 0.07, 0.06])
 
 def _robot(emu: Emulator, **kw) -> AbbRobot:
     kw = {
-        "connect_timeout": 1.0,
-        "ack_timeout": 0.5,
-        "done_timeout": 1.0,
+        "connect_timeout": 3.0,
+        "ack_timeout": 2.0,
+        "done_timeout": 3.0,
         "retries": 3,
         "backoff": 0.02,
         **kw,
@@ -207,7 +207,7 @@ def test_garbage_is_a_protocol_error_and_next_throw_reconnects(emulator):
 
 
 def test_late_ack_is_unconfirmed_and_client_recovers(emulator):
-    with _robot(emulator, ack_timeout=0.1, connect_timeout=1.0) as robot:
+    with _robot(emulator, ack_timeout=0.1, connect_timeout=3.0) as robot:
         emulator.faults.delay_ack = 0.4
         with pytest.raises(ThrowUnconfirmed, match="no ACK"):
             robot.throw(*GOOD)

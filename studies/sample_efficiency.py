@@ -421,8 +421,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if cfg.figures:
         dest = Path(cfg.figures)
         dest.mkdir(parents=True, exist_ok=True)
-        for p in [*paths, folder / "table.md", folder / "command.txt"]:
+        # The table goes as .txt: a .md file under docs/ would be read as a page.
+        for p in [*paths, folder / "command.txt"]:
             shutil.copy(p, dest / f"{cfg.cell}-{p.name}")
+        shutil.copy(folder / "table.md", dest / f"{cfg.cell}-table.txt")
     print(text)
     print(f"{len(runs)} runs in {time.perf_counter() - start:.0f} s; results in {folder}")
     return 0

@@ -30,7 +30,7 @@ def test_study_runs_end_to_end_on_a_tiny_budget(tmp_path):
     assert set(summary) == {"sequential/paper", "sequential/gp-ucb", "paper/paper", "paper/gp-ucb"}
     table = (folder / "table.md").read_text()
     assert table.count("\n") == 2 + 4
-    for name in ("esr.png", "misses.png", "table.md", "command.txt"):
+    for name in ("esr.png", "misses.png", "table.txt", "command.txt"):
         assert (figures / f"projectile-{name}").stat().st_size > 0
     # Summarising the saved runs again gives the same table.
     again = tmp_path / "again"

@@ -32,7 +32,7 @@ class ProbabilityOfSuccess(AcquisitionFunction):
     def __init__(self, model: SuccessModel) -> None:
         super().__init__(model=model)  # type: ignore[arg-type]
 
-    @t_batch_mode_transform(expected_q=1)
+    @t_batch_mode_transform(expected_q=1)  # type: ignore[arg-type]
     def forward(self, X: Tensor) -> Tensor:
         """Evaluate ``P(success)`` at each of the ``b`` points."""
         return self.model.probability(X.squeeze(-2))  # type: ignore[operator]

@@ -88,8 +88,19 @@ def _gp_ucb(
     **kwargs: Any,
 ) -> Controller:
     """GP classifier, UCB on the latent (``kappa`` posterior standard deviations)."""
+    return _gp_ucb_named("gp-ucb", space, seed, refit_every, kappa, kwargs)
+
+
+def _gp_ucb_named(
+    name: str,
+    space: Space,
+    seed: int | np.random.Generator | None,
+    refit_every: int,
+    kappa: float,
+    kwargs: dict[str, Any],
+) -> Controller:
     acq = UpperConfidenceBound(kappa, **_restarts(kwargs))
-    return _gp_controller("gp-ucb", space, seed, refit_every, acq, kwargs)
+    return _gp_controller(name, space, seed, refit_every, acq, kwargs)
 
 
 @register_preset("gp-ts")
@@ -128,5 +139,4 @@ def _gp_best(
     **kwargs: Any,
 ) -> Controller:
     """The recommended GP controller: the GP classifier with latent UCB, ``kappa = 1``."""
-    acq = UpperConfidenceBound(kappa, **_restarts(kwargs))
-    return _gp_controller("gp", space, seed, refit_every, acq, kwargs)
+    return _gp_ucb_named("gp", space, seed, refit_every, kappa, kwargs)

@@ -245,19 +245,7 @@ def csv_columns(space: Space) -> list[str]:
         ["seq", "started_at", "finished_at"]
         + [f"context.{n}" for n in space.context.names]
         + [f"action.{n}" for n in space.action.names]
-        + [
-            "outcome",
-            "reason",
-            "details",
-            "model",
-            "acquisition",
-            "p_success",
-            "p_lower",
-            "p_upper",
-            "decision_s",
-            "refit_s",
-            "model_n",
-        ]
+        + list(_THROW_FIELDS[_THROW_FIELDS.index("outcome") :])
     )
 
 

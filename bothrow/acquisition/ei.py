@@ -20,7 +20,7 @@ from botorch.utils.transforms import t_batch_mode_transform
 from torch import Tensor
 
 from bothrow.acquisition.base import Acquisition, ProbabilityOfSuccess, optimize_actions
-from bothrow.models.base import SuccessModel
+from bothrow.models.base import SuccessModel, normal_cdf
 
 __all__ = ["ExpectedImprovement", "ProbabilityEI", "expected_probability_improvement"]
 
@@ -32,7 +32,7 @@ _GH_X, _GH_W = (
 def expected_probability_improvement(mean: Tensor, std: Tensor, incumbent: Tensor) -> Tensor:
     """``E[max(Phi(f) - incumbent, 0)]`` for ``f ~ N(mean, std^2)`` (64-point Gauss-Hermite)."""
     f = mean.unsqueeze(-1) + math.sqrt(2.0) * std.unsqueeze(-1) * _GH_X
-    p = 0.5 * torch.erfc(-f / math.sqrt(2.0))
+    p = normal_cdf(f)
     gain = torch.relu(p - incumbent.unsqueeze(-1))
     return gain @ _GH_W / math.sqrt(math.pi)
 

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 
 import torch
 from torch import Tensor
 
-__all__ = ["SuccessModel", "as_tensor"]
+__all__ = ["SuccessModel", "as_tensor", "normal_cdf", "probit_probability"]
 
 
 def as_tensor(X: object) -> Tensor:
@@ -15,6 +16,16 @@ def as_tensor(X: object) -> Tensor:
     if isinstance(X, Tensor):
         return X.to(torch.float64)
     return torch.as_tensor(X, dtype=torch.float64)
+
+
+def normal_cdf(x: Tensor) -> Tensor:
+    """Standard normal CDF ``Phi(x)``, differentiable (through ``erfc``, accurate in the tails)."""
+    return 0.5 * torch.erfc(-x / math.sqrt(2.0))
+
+
+def probit_probability(mean: Tensor, std: Tensor) -> Tensor:
+    """``P(r = 1) = Phi(mean / sqrt(1 + std^2))``: the probit averaged over ``N(mean, std^2)``."""
+    return normal_cdf(mean / torch.sqrt(1.0 + std * std))
 
 
 class SuccessModel(ABC):

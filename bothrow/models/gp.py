@@ -52,18 +52,11 @@ from gpytorch.variational import CholeskyVariationalDistribution, VariationalStr
 from torch import Tensor
 
 from bothrow.errors import InvalidInput
-from bothrow.models.base import SuccessModel, as_tensor
+from bothrow.models.base import SuccessModel, as_tensor, normal_cdf, probit_probability
 
 __all__ = ["GPClassifier", "farthest_point_subset"]
 
 log = logging.getLogger(__name__)
-
-_SQRT2 = math.sqrt(2.0)
-
-
-def _phi(x: Tensor) -> Tensor:
-    """Standard normal CDF, differentiable."""
-    return 0.5 * torch.erfc(-x / _SQRT2)
 
 
 def farthest_point_subset(X: Tensor, m: int) -> Tensor:
@@ -284,7 +277,7 @@ class GPClassifier(ApproximateGPyTorchModel, SuccessModel):
     def probability(self, X: Tensor) -> Tensor:
         """``Phi(mu / sqrt(1 + sigma^2))`` at ``X`` (``batch x d``), differentiable."""
         mu, sd = self.latent(X)
-        return _phi(mu / torch.sqrt(1.0 + sd * sd))
+        return probit_probability(mu, sd)
 
     def interval(self, X: Tensor, level: float = 0.9) -> tuple[Tensor, Tensor]:
         """Equal-tailed credible band of ``P(success) = Phi(f)`` at ``X`` (``batch x d``)."""
@@ -292,7 +285,7 @@ class GPClassifier(ApproximateGPyTorchModel, SuccessModel):
             raise InvalidInput(f"level={level!r} is outside (0, 1)")
         z = NormalDist().inv_cdf(0.5 + float(level) / 2.0)
         mu, sd = self.latent(X)
-        return _phi(mu - z * sd), _phi(mu + z * sd)
+        return normal_cdf(mu - z * sd), normal_cdf(mu + z * sd)
 
     def sample_path(
         self, generator: torch.Generator, num_features: int = 1024

@@ -24,7 +24,7 @@ from botorch.utils.transforms import t_batch_mode_transform
 from torch import Tensor
 
 from bothrow.acquisition.base import Acquisition
-from bothrow.models.base import SuccessModel, probit_probability
+from bothrow.models.base import SuccessModel
 
 __all__ = ["BALD", "ProbitBALD", "bald_information"]
 
@@ -43,7 +43,9 @@ def bald_information(mean: Tensor, std: Tensor) -> Tensor:
     cannot, so it is clamped at zero.
     """
     var = std * std
-    p = probit_probability(mean, std)
+    # Phi(mean / sqrt(1 + var)), grouped as the published BALD runs computed it (the shared
+    # probit_probability rounds differently in the last bits and so would move their optimum).
+    p = 0.5 * torch.erfc(-mean / torch.sqrt(2.0 * (1.0 + var)))
     expected = _C / torch.sqrt(var + _C**2) * torch.exp(-mean * mean / (2.0 * (var + _C**2)))
     return (_binary_entropy_bits(p) - expected).clamp_min(0.0)
 

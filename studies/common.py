@@ -26,9 +26,11 @@ T = TypeVar("T")
 __all__ = [
     "add_dataclass_arguments",
     "bootstrap_ci",
+    "make_cell",
     "make_executor",
     "output_dir",
     "run_all",
+    "true_esr",
     "write_json",
 ]
 
@@ -165,3 +167,21 @@ def add_dataclass_arguments(parser: Any, config_type: type, skip: Iterable[str] 
         else:
             kind = type(default) if default is not None else str
             parser.add_argument(flag, type=kind, default=default, dest=f.name, help=help_text)
+
+
+def make_cell(name: str, seed: int) -> Any:
+    """A simulator by its registered name (``projectile``, ``rim``, ...)."""
+    from bothrow.cell.registry import open_cell
+
+    return open_cell(f"sim:{name}", seed=seed)
+
+
+def true_esr(cell: Any, S: np.ndarray, A: np.ndarray, seed: int, repeats: int = 16) -> float:
+    """Mean true success probability of actions ``A`` at contexts ``S``.
+
+    Exact on the projectile simulator; on a simulator that can only estimate it (the rim
+    world), ``repeats`` throws per action with common random numbers drawn from ``seed``.
+    """
+    if getattr(cell, "name", "") == "projectile":
+        return float(np.mean(cell.success_probability(S, A)))
+    return float(np.mean(cell.success_probability(S, A, repeats=repeats, seed=seed)))

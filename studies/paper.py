@@ -31,7 +31,15 @@ from typing import Any
 
 import numpy as np
 
-from studies.common import add_dataclass_arguments, bootstrap_ci, output_dir, run_all, write_json
+from studies.common import (
+    add_dataclass_arguments,
+    bootstrap_ci,
+    make_cell,
+    output_dir,
+    run_all,
+    true_esr,
+    write_json,
+)
 
 #: The eight architectures of the paper's Table I, with its mean and std ROC-AUC.
 PAPER_TABLE_I: list[tuple[tuple[int, ...], float, float]] = [
@@ -75,26 +83,8 @@ class PaperConfig:
     out: str = "runs"
 
 
-def make_cell(name: str, seed: int) -> Any:
-    """A simulator by its registered name."""
-    from bothrow.cell.registry import load_sim
-
-    return load_sim(name)(seed=seed)
-
-
 #: Repeats per action when a simulator can only estimate its success probability.
 TRUE_ESR_REPEATS = 16
-
-
-def true_esr(cell: Any, S: np.ndarray, A: np.ndarray, seed: int) -> float:
-    """Mean true success probability of actions ``A`` at contexts ``S``.
-
-    Exact on the projectile simulator; on a simulator that can only estimate it (the rim
-    world), ``TRUE_ESR_REPEATS`` throws per action with common random numbers.
-    """
-    if cell.name == "projectile":
-        return float(np.mean(cell.success_probability(S, A)))
-    return float(np.mean(cell.success_probability(S, A, repeats=TRUE_ESR_REPEATS, seed=seed)))
 
 
 def run_paper_protocol(
@@ -131,7 +121,7 @@ def run_paper_protocol(
         S = contexts(batch)
         A = ctrl.best_many(S)
         esr.append(float(np.mean(throw_batch(S, A, learn=False) == 1)))
-        esr_true.append(true_esr(cell, S, A, seed=seed))
+        esr_true.append(true_esr(cell, S, A, seed=seed, repeats=TRUE_ESR_REPEATS))
         n_train.append(ctrl.n_observations)
         S = contexts(batch)
         throw_batch(S, ctrl.act_many(S), learn=True)

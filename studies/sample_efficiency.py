@@ -33,7 +33,15 @@ from typing import Any
 
 import numpy as np
 
-from studies.common import add_dataclass_arguments, bootstrap_ci, output_dir, run_all, write_json
+from studies.common import (
+    add_dataclass_arguments,
+    bootstrap_ci,
+    make_cell,
+    output_dir,
+    run_all,
+    true_esr,
+    write_json,
+)
 
 PRESETS = ("paper", "gp-greedy", "gp-ucb", "gp-ts", "gp-ei", "gp-bald", "gp")
 
@@ -78,20 +86,6 @@ class SampleEfficiencyConfig:
     from_runs: tuple[str, ...] = ()
 
 
-def make_cell(name: str, seed: int) -> Any:
-    """A simulator by its registered name."""
-    from bothrow.cell.registry import load_sim
-
-    return load_sim(name)(seed=seed)
-
-
-def exact_esr(cell: Any, S: np.ndarray, A: np.ndarray, seed: int, repeats: int) -> float:
-    """Mean true success probability of actions ``A`` at contexts ``S``."""
-    if getattr(cell, "name", "") == "projectile":
-        return float(np.mean(cell.success_probability(S, A)))
-    return float(np.mean(cell.success_probability(S, A, repeats=repeats, seed=seed)))
-
-
 def eval_contexts(cell: Any, seed: int, n: int) -> np.ndarray:
     """The fixed scoring contexts of a seed (identical for every method)."""
     return cell.space.context.sample(np.random.default_rng([seed, 7]), n)[:, 0]
@@ -127,7 +121,7 @@ def run_sequential(
         outcomes.append(int(r.code))
         if i % eval_every == 0:
             A = ctrl.best_many(S_eval)
-            esr.append(exact_esr(cell, S_eval, A, seed, repeats))
+            esr.append(true_esr(cell, S_eval, A, seed, repeats))
             n_train.append(i)
             score += time.perf_counter() - t3
     return {
@@ -178,7 +172,7 @@ def run_paper(
     ctrl.refit()
     while True:
         n_train.append(ctrl.n_observations)
-        esr.append(exact_esr(cell, S_eval, ctrl.best_many(S_eval), seed, repeats))
+        esr.append(true_esr(cell, S_eval, ctrl.best_many(S_eval), seed, repeats))
         esr_thrown.append(throw_batch(ctrl.best_many, learn=False))
         if ctrl.n_observations >= throws:
             break

@@ -58,6 +58,9 @@ __all__ = ["GPClassifier", "farthest_point_subset"]
 
 log = logging.getLogger(__name__)
 
+#: Gamma(concentration, rate) prior on each lengthscale in the unit cube (mode 1/3, mean 1/2).
+LENGTHSCALE_PRIOR = (3.0, 6.0)
+
 
 def farthest_point_subset(X: Tensor, m: int) -> Tensor:
     """Indices of ``m`` rows of ``X`` (``n x d``) chosen by greedy farthest-point traversal.
@@ -97,7 +100,7 @@ class _LatentGP(ApproximateGP):
         # -infinity (where the probit saturates, gradients vanish and the fit stalls).
         self.mean_module = ConstantMean(constant_prior=NormalPrior(-1.0, 1.0))
         base: gpytorch.kernels.Kernel
-        lengthscale_prior = GammaPrior(3.0, 6.0)
+        lengthscale_prior = GammaPrior(*LENGTHSCALE_PRIOR)
         if kernel == "matern":
             base = MaternKernel(nu=2.5, ard_num_dims=d, lengthscale_prior=lengthscale_prior)
         else:
@@ -268,7 +271,8 @@ class GPClassifier(ApproximateGPyTorchModel, SuccessModel):
         shape = X.shape[:-1]
         flat = X.reshape(-1, X.shape[-1])
         c = self._cache
-        K = _matern52(flat, c["Z"], c["lengthscale"], c["outputscale"])  # b x M
+        kern = _matern52 if c["matern"] else _rbf
+        K = kern(flat, c["Z"], c["lengthscale"], c["outputscale"])  # b x M
         mean = c["constant"] + K @ c["alpha"]
         var = c["outputscale"] + ((K @ c["B"]) * K).sum(-1)
         std = var.clamp_min(1e-12).sqrt()
@@ -431,10 +435,11 @@ def _elbo(gp: _LatentGP, X: Tensor, y: Tensor) -> Tensor:
     f = mean.unsqueeze(-1) + math.sqrt(2.0) * var.sqrt().unsqueeze(-1) * _GH_X
     loglik = (torch.special.log_ndtr(sign.unsqueeze(-1) * f) @ _GH_W).sum() / math.sqrt(math.pi)
     kl = 0.5 * ((Lq * Lq).sum() + (m * m).sum() - M - torch.log(Lq.diagonal() ** 2).sum())
-    # Gamma(3, 6) on each lengthscale, Gamma(2, 0.5) on the output scale, N(-1, 1) on the
-    # constant mean (up to additive constants).
+    # Gamma on each lengthscale (LENGTHSCALE_PRIOR), Gamma(2, 0.5) on the output scale,
+    # N(-1, 1) on the constant mean (up to additive constants).
+    a, b = LENGTHSCALE_PRIOR
     log_prior = (
-        (2.0 * torch.log(ls) - 6.0 * ls).sum()
+        ((a - 1.0) * torch.log(ls) - b * ls).sum()
         + (torch.log(os_) - 0.5 * os_).sum()
         - 0.5 * ((c + 1.0) ** 2).sum()
     )

@@ -42,10 +42,16 @@ def test_probability_is_the_probit_of_the_latent_marginal(fitted):
     assert fitted.probability(X).tolist() == pytest.approx(expected.tolist(), abs=1e-12)
 
 
-def test_fast_latent_matches_the_botorch_posterior(fitted):
+@pytest.mark.parametrize("kernel", ["matern", "rbf"])
+def test_fast_latent_matches_the_botorch_posterior(fitted, kernel):
+    model = (
+        fitted
+        if kernel == "matern"
+        else GPClassifier(dim=2, kernel=kernel).fitted(*_boundary_data(120), seed=0)
+    )
     X = torch.rand(9, 2, generator=torch.Generator().manual_seed(2), dtype=torch.float64)
-    mu, sd = fitted.latent(X)
-    post = fitted.posterior(X)
+    mu, sd = model.latent(X)
+    post = model.posterior(X)
     assert mu.tolist() == pytest.approx(post.mean.squeeze(-1).tolist(), abs=1e-6)
     assert sd.tolist() == pytest.approx(post.variance.squeeze(-1).sqrt().tolist(), abs=1e-6)
 

@@ -238,42 +238,58 @@ class Controller:
 
     # -- decisions ----------------------------------------------------------------------------
 
-    def _random_action(self) -> np.ndarray:
-        return self.space.action.sample(self.rng)
-
-    def _decide(self, acquisition: Acquisition, context: Any) -> np.ndarray:
+    def _decide(
+        self, acquisition: Acquisition, context: Any, rng: np.random.Generator | None
+    ) -> np.ndarray:
+        rng = self.rng if rng is None else rng
         u = self._context_unit(context)
         model = self.model
         if not model.is_fitted:
-            return self._random_action()
+            return self.space.action.sample(rng)
         table = self.table
         if table is not None and table.model is model:
-            a_t = table.choose(acquisition, u.numpy(), self.rng)
+            a_t = table.choose(acquisition, u.numpy(), rng)
             if a_t is not None:
                 a = self.space.action.clip(self.space.action.from_unit(a_t))
                 return self.space.action.validate(a)
-        a_u = acquisition.choose(model, u, self.space.action.dim, self.rng)
+        a_u = acquisition.choose(model, u, self.space.action.dim, rng)
         a = self.space.action.clip(self.space.action.from_unit(a_u.numpy()))
         return self.space.action.validate(a)
 
-    def act(self, context: Any) -> np.ndarray:
-        """Choose an exploratory action for ``context`` (SI units, shape ``d_a``, in bounds)."""
-        return self._decide(self.acquisition, context)
+    def act(self, context: Any, rng: np.random.Generator | None = None) -> np.ndarray:
+        """Choose an exploratory action for ``context`` (SI units, shape ``d_a``, in bounds).
 
-    def best(self, context: Any) -> np.ndarray:
-        """The greedy action for ``context``: the maximiser of the mean success probability."""
-        return self._decide(self.greedy, context)
+        Args:
+            context: The object's context (SI units).
+            rng: Generator for the optimiser's random starts (and a random action before the
+                first fit); None uses the controller's own.
+        """
+        return self._decide(self.acquisition, context, rng)
 
-    def _decide_many(self, acquisition: Acquisition, contexts: Any) -> np.ndarray:
+    def best(self, context: Any, rng: np.random.Generator | None = None) -> np.ndarray:
+        """The greedy action for ``context``: the maximiser of the mean success probability.
+
+        Args:
+            context: The object's context (SI units).
+            rng: Generator for the optimiser's random starts; None uses the controller's own.
+                An evaluation that must not change the controller's trajectory (a study
+                scoring the policy) passes a generator of its own.
+        """
+        return self._decide(self.greedy, context, rng)
+
+    def _decide_many(
+        self, acquisition: Acquisition, contexts: Any, rng: np.random.Generator | None
+    ) -> np.ndarray:
+        rng = self.rng if rng is None else rng
         S = self.space.context.validate_batch(contexts)
         if not self.model.is_fitted:
-            return self.space.action.sample(self.rng, S.shape[0])
+            return self.space.action.sample(rng, S.shape[0])
         U = torch.as_tensor(self.space.context.to_unit(S), dtype=torch.float64)
-        A_u = acquisition.choose_many(self.model, U, self.space.action.dim, self.rng)
+        A_u = acquisition.choose_many(self.model, U, self.space.action.dim, rng)
         A = self.space.action.clip(self.space.action.from_unit(A_u.numpy()))
         return self.space.action.validate_batch(A)
 
-    def act_many(self, contexts: Any) -> np.ndarray:
+    def act_many(self, contexts: Any, rng: np.random.Generator | None = None) -> np.ndarray:
         """Exploratory actions for a batch of contexts with the current model, in one batch.
 
         Equivalent to calling :meth:`act` on each context without observing in between (the
@@ -281,22 +297,28 @@ class Controller:
 
         Args:
             contexts: Shape ``m x d_s`` (or ``m`` for a one-dimensional context).
+            rng: Generator for the optimiser's random starts; None uses the controller's own.
 
         Returns:
             Actions in SI units, shape ``m x d_a``.
         """
-        return self._decide_many(self.acquisition, contexts)
+        return self._decide_many(self.acquisition, contexts, rng)
 
-    def best_many(self, contexts: Any) -> np.ndarray:
+    def best_many(self, contexts: Any, rng: np.random.Generator | None = None) -> np.ndarray:
         """Greedy actions for a batch of contexts (``m x d_s``, or ``m`` for a 1-D context).
 
         One batched optimisation instead of ``m`` calls of :meth:`best`: what studies use to
         score a policy and what tables of decisions are built from.
 
+        Args:
+            contexts: Shape ``m x d_s`` (or ``m`` for a one-dimensional context).
+            rng: Generator for the optimiser's random starts; None uses the controller's own.
+                Scoring that must leave the controller's trajectory alone passes its own.
+
         Returns:
             Actions in SI units, shape ``m x d_a``.
         """
-        return self._decide_many(self.greedy, contexts)
+        return self._decide_many(self.greedy, contexts, rng)
 
     def _joint(self, context: Any, action: Any) -> tuple[Tensor, bool]:
         S = np.asarray(context, dtype=np.float64)

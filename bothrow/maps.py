@@ -32,7 +32,6 @@ Example:
 
 from __future__ import annotations
 
-import copy
 import csv
 import json
 import logging
@@ -391,11 +390,9 @@ def _context_grid(controller: Controller, n: int, axis: int, fixed: Any) -> np.n
 
 
 def _best_actions(controller: Controller, S: np.ndarray, seed: int) -> np.ndarray:
-    # A shallow copy with its own generator: the map must not advance the controller's random
-    # state, or mapping a run half-way would change the rest of it.
-    view = copy.copy(controller)
-    view.rng = np.random.default_rng(seed)
-    return view.best_many(S)
+    # A generator of its own: the map must not advance the controller's random state, or mapping
+    # a run half-way would change the rest of it.
+    return controller.best_many(S, rng=np.random.default_rng(seed))
 
 
 def uncertainty_map(

@@ -104,6 +104,9 @@ def run_sequential(
     S_eval = eval_contexts(cell, seed, n_eval)
     ctrl = Controller.preset(preset, seed=seed, refit_every=1)
     ctx_rng = np.random.default_rng([seed, 1])
+    # Scoring draws its optimiser starts from a generator of its own, so how often a run is
+    # scored never changes what the controller throws.
+    score_rng = np.random.default_rng([seed, 11])
     outcomes, n_train, esr = [], [], []
     decide = fit = score = 0.0
     start = time.perf_counter()
@@ -120,7 +123,7 @@ def run_sequential(
         fit += t3 - t2
         outcomes.append(int(r.code))
         if i % eval_every == 0:
-            A = ctrl.best_many(S_eval)
+            A = ctrl.best_many(S_eval, rng=score_rng)
             esr.append(true_esr(cell, S_eval, A, seed, repeats))
             n_train.append(i)
             score += time.perf_counter() - t3
@@ -152,6 +155,7 @@ def run_paper(
     S_eval = eval_contexts(cell, seed, n_eval)
     ctrl = Controller.preset(preset, seed=seed, refit_every=0)
     ctx_rng = np.random.default_rng([seed, 1])
+    score_rng = np.random.default_rng([seed, 11])
     outcomes: list[int] = []
 
     def throw_batch(A_fn: Any, learn: bool) -> float:
@@ -172,7 +176,7 @@ def run_paper(
     ctrl.refit()
     while True:
         n_train.append(ctrl.n_observations)
-        esr.append(true_esr(cell, S_eval, ctrl.best_many(S_eval), seed, repeats))
+        esr.append(true_esr(cell, S_eval, ctrl.best_many(S_eval, rng=score_rng), seed, repeats))
         esr_thrown.append(throw_batch(ctrl.best_many, learn=False))
         if ctrl.n_observations >= throws:
             break

@@ -48,6 +48,47 @@ def test_determinism_by_seed():
     np.testing.assert_array_equal(b1, b2)
 
 
+def test_scoring_with_its_own_generator_leaves_the_trajectory_alone():
+    def trajectory(score_every):
+        cell = ProjectileCell(seed=2)
+        ctrl = Controller.preset("paper", seed=3, refit_every=10)
+        ctx = np.random.default_rng(4)
+        score_rng = np.random.default_rng(5)
+        actions = []
+        for i in range(40):
+            s = float(cell.space.context.sample(ctx)[0])
+            a = ctrl.act(s)
+            actions.append(a)
+            ctrl.observe(s, a, cell.throw(s, a))
+            if score_every and i % score_every == 0:
+                ctrl.best_many([-0.1, 0.0, 0.1], rng=score_rng)
+                ctrl.best(0.05, rng=score_rng)
+        return np.array(actions)
+
+    np.testing.assert_array_equal(trajectory(0), trajectory(3))
+    np.testing.assert_array_equal(trajectory(0), trajectory(7))
+
+
+def test_scoring_with_the_controllers_generator_changes_the_trajectory():
+    # The counterpart of the test above: without a generator of its own, best_many advances the
+    # controller's random state (which is why studies pass one).
+    cell = ProjectileCell(seed=2)
+    runs = []
+    for score in (False, True):
+        ctrl = Controller.preset("paper", seed=3, refit_every=10)
+        ctx = np.random.default_rng(4)
+        acts = []
+        for _ in range(30):
+            s = float(cell.space.context.sample(ctx)[0])
+            a = ctrl.act(s)
+            acts.append(a)
+            ctrl.observe(s, a, 1 if a[0] > 0.085 else 0)
+            if score:
+                ctrl.best_many([-0.1, 0.0, 0.1])
+        runs.append(np.array(acts))
+    assert not np.array_equal(runs[0], runs[1])
+
+
 def test_unknown_outcomes_are_counted_not_trained_on():
     ctrl = Controller.preset("paper", seed=0, refit_every=0)
     ctrl.observe(0.0, [0.08, 0.07, 0.06], Outcome.UNKNOWN)

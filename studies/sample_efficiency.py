@@ -38,6 +38,7 @@ from studies.common import (
     bootstrap_ci,
     make_cell,
     output_dir,
+    parse_preset,
     run_all,
     true_esr,
     write_json,
@@ -52,7 +53,9 @@ class SampleEfficiencyConfig:
 
     Args:
         cell: Simulator registered in bothrow.cells (projectile, or rim when it exists).
-        presets: Controller presets compared.
+        presets: Controller presets compared; NAME:KEY=VALUE,... passes options to the preset
+            (e.g. gp-ucb:kappa=2).
+        paper_presets: Presets run in the paper protocol (default: the same as presets).
         protocols: Protocols run: sequential and/or paper.
         seeds: Number of repetitions (seeds 0..seeds-1), the same for every method.
         throws: Training throws per run.
@@ -71,6 +74,7 @@ class SampleEfficiencyConfig:
 
     cell: str = "projectile"
     presets: tuple[str, ...] = PRESETS
+    paper_presets: tuple[str, ...] = ()
     protocols: tuple[str, ...] = ("sequential", "paper")
     seeds: int = 10
     throws: int = 300
@@ -102,7 +106,8 @@ def run_sequential(
     torch.set_num_threads(1)
     cell = make_cell(cell_name, seed=seed)
     S_eval = eval_contexts(cell, seed, n_eval)
-    ctrl = Controller.preset(preset, seed=seed, refit_every=1)
+    name, options = parse_preset(preset)
+    ctrl = Controller.preset(name, seed=seed, refit_every=1, **options)
     ctx_rng = np.random.default_rng([seed, 1])
     # Scoring draws its optimiser starts from a generator of its own, so how often a run is
     # scored never changes what the controller throws.
@@ -153,7 +158,8 @@ def run_paper(
     torch.set_num_threads(1)
     cell = make_cell(cell_name, seed=seed)
     S_eval = eval_contexts(cell, seed, n_eval)
-    ctrl = Controller.preset(preset, seed=seed, refit_every=0)
+    name, options = parse_preset(preset)
+    ctrl = Controller.preset(name, seed=seed, refit_every=0, **options)
     ctx_rng = np.random.default_rng([seed, 1])
     score_rng = np.random.default_rng([seed, 11])
     outcomes: list[int] = []
@@ -335,9 +341,10 @@ def tasks_for(cfg: SampleEfficiencyConfig, save: str = "") -> list[dict[str, Any
     for protocol in cfg.protocols:
         if protocol not in ("sequential", "paper"):
             raise SystemExit(f"unknown protocol {protocol!r}: sequential or paper")
-        for preset in cfg.presets:
+        presets = cfg.paper_presets if protocol == "paper" and cfg.paper_presets else cfg.presets
+        for preset in presets:
             throws = cfg.throws
-            if protocol == "sequential" and preset == "paper" and cfg.paper_throws:
+            if protocol == "sequential" and parse_preset(preset)[0] == "paper" and cfg.paper_throws:
                 throws = cfg.paper_throws
             for seed in range(cfg.seeds):
                 tasks.append(
@@ -387,6 +394,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     add_dataclass_arguments(parser, SampleEfficiencyConfig)
     cfg = SampleEfficiencyConfig(**vars(parser.parse_args(argv)))
     cfg.presets = tuple(cfg.presets)
+    cfg.paper_presets = tuple(cfg.paper_presets)
     cfg.protocols = tuple(cfg.protocols)
     folder = output_dir(cfg.out, "sample-efficiency", cfg.cell)
     write_json(folder / "config.json", asdict(cfg))
@@ -408,7 +416,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     write_json(folder / "runs.json", runs)
     summary: dict[str, dict[str, Any]] = {}
     for protocol in cfg.protocols:
-        for preset in cfg.presets:
+        for preset in dict.fromkeys([*cfg.presets, *cfg.paper_presets]):
             group = [r for r in runs if r["protocol"] == protocol and r["preset"] == preset]
             if group:
                 summary[f"{protocol}/{preset}"] = summarise(group)

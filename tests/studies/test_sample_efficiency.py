@@ -62,6 +62,29 @@ def test_summary_figures_follow_the_curves():
     assert np.isnan(s["esr_50"]) and np.isnan(s["misses_100"])
 
 
+def test_preset_specs_pass_options_and_paper_presets_pick_the_paper_rows():
+    from studies.common import parse_preset
+
+    assert parse_preset("gp-ucb") == ("gp-ucb", {})
+    assert parse_preset("gp-ucb:kappa=2,kernel=rbf,warm_maxiter=50") == (
+        "gp-ucb",
+        {"kappa": 2, "kernel": "rbf", "warm_maxiter": 50},
+    )
+    assert parse_preset("paper:epsilon=0.2") == ("paper", {"epsilon": 0.2})
+    with pytest.raises(SystemExit, match="'kappa' in 'gp-ucb:kappa'"):
+        parse_preset("gp-ucb:kappa")
+    cfg = se.SampleEfficiencyConfig(presets=("paper", "gp-ucb:kappa=2"), paper_presets=("paper",))
+    rows = {(t["protocol"], t["preset"]) for t in se.tasks_for(cfg)}
+    assert rows == {("sequential", "paper"), ("sequential", "gp-ucb:kappa=2"), ("paper", "paper")}
+    from bothrow import Controller
+
+    name, options = parse_preset("gp-ucb:kappa=0.5,kernel=rbf")
+    ctrl = Controller.preset(name, seed=0, **options)
+    assert ctrl.acquisition.kappa == 0.5 and ctrl.model.kernel == "rbf"
+    with pytest.raises(TypeError, match="kappa_typo"):
+        se.run_sequential("gp-ucb:kappa_typo=1", "projectile", 1, 2, 1, 2, 1)
+
+
 def test_unknown_protocol_is_refused(tmp_path):
     with pytest.raises(SystemExit, match="protocol"):
         se.main(["--protocols", "daily", "--out", str(tmp_path)])

@@ -55,6 +55,9 @@ class Controller:
         greedy: How :meth:`best` is optimised (defaults to :class:`Greedy` with the
             acquisition's restart settings).
         name: Name for reports (the preset name for presets).
+        initial_design: :meth:`act` throws the first this many actions from a scrambled Sobol
+            sequence over the action box (whatever the context), then asks the acquisition;
+            0 (default) asks the acquisition from the first fit on. :meth:`best` is unchanged.
 
     Example:
         >>> ctrl = Controller.preset("paper", seed=0)
@@ -72,15 +75,26 @@ class Controller:
         seed: int | np.random.Generator | None = None,
         greedy: Acquisition | None = None,
         name: str | None = None,
+        initial_design: int = 0,
     ) -> None:
         if int(refit_every) < 0:
             raise InvalidInput(f"refit_every={refit_every!r} must be >= 0")
+        if int(initial_design) < 0:
+            raise InvalidInput(f"initial_design={initial_design!r} must be >= 0")
         self.space = space
         self.model = model
         self.acquisition = acquisition
         self.greedy = greedy or Greedy(acquisition.num_restarts, acquisition.raw_samples)
         self.refit_every = int(refit_every)
         self.rng = np.random.default_rng(seed)
+        self.initial_design = int(initial_design)
+        self._design: np.ndarray | None = None
+        if self.initial_design:
+            from scipy.stats import qmc
+
+            sobol = qmc.Sobol(space.action.dim, scramble=True, seed=self.rng.integers(2**63))
+            m = max(0, (self.initial_design - 1).bit_length())  # a power of 2 keeps the balance
+            self._design = sobol.random_base2(m)[: self.initial_design]
         self.name = name or f"{model.name}-{acquisition.name}"
         self._X: list[np.ndarray] = []
         self._y: list[float] = []
@@ -243,6 +257,11 @@ class Controller:
     ) -> np.ndarray:
         rng = self.rng if rng is None else rng
         u = self._context_unit(context)
+        design = self._design
+        if acquisition is self.acquisition and design is not None:
+            i = self.n_observations + self.n_unknown
+            if i < design.shape[0]:
+                return self.space.action.validate(self.space.action.from_unit(design[i]))
         model = self.model
         if not model.is_fitted:
             return self.space.action.sample(rng)

@@ -51,6 +51,7 @@ def _gp_controller(
     model_kwargs: dict[str, Any],
 ) -> Controller:
     greedy = Greedy(num_restarts=acquisition.num_restarts, raw_samples=acquisition.raw_samples)
+    initial_design = int(model_kwargs.pop("initial_design", 0))
     return Controller(
         space,
         GPClassifier(space.dim, **model_kwargs),
@@ -59,6 +60,7 @@ def _gp_controller(
         seed=seed,
         greedy=greedy,
         name=name,
+        initial_design=initial_design,
     )
 
 

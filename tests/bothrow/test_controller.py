@@ -146,3 +146,31 @@ def test_mlp_has_no_interval():
         ctrl.success_interval(0.0, [0.08, 0.07, 0.06])
     with pytest.raises(InvalidInput, match="level"):
         ctrl.success_interval(0.0, [0.08, 0.07, 0.06], level=1.5)
+
+
+def test_initial_design_throws_sobol_points_then_asks_the_acquisition():
+    from scipy.stats import qmc
+
+    cell = ProjectileCell(seed=0)
+    ctrl = Controller.preset("gp-ucb", seed=1, initial_design=8)
+    ctx = np.random.default_rng(2)
+    acts = []
+    for _ in range(10):
+        s = float(cell.space.context.sample(ctx)[0])
+        a = ctrl.act(s)
+        acts.append(a)
+        ctrl.observe(s, a, cell.throw(s, a))
+    U = ctrl.space.action.to_unit(np.array(acts[:8]))
+    # A scrambled Sobol point set: one point in each half of every axis, four of each.
+    assert all(np.sum(U[:, j] < 0.5) == 4 for j in range(3))
+    assert qmc.discrepancy(U) < qmc.discrepancy(np.random.default_rng(0).random((8, 3)))
+    # After the design the acquisition decides: throws 9 and 10 are not the design's next points.
+    longer = Controller.preset("gp-ucb", seed=1, initial_design=10)
+    design = longer.space.action.from_unit(longer._design)
+    np.testing.assert_allclose(design[:8], acts[:8])
+    assert not np.allclose(design[8:], acts[8:])
+    # The design is the same whatever the context, and determined by the seed.
+    again = Controller.preset("gp-ucb", seed=1, initial_design=8)
+    np.testing.assert_array_equal(again.act(0.17), acts[0])
+    with pytest.raises(InvalidInput, match="initial_design=-1"):
+        Controller.preset("gp-ucb", seed=1, initial_design=-1)

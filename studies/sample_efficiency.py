@@ -11,7 +11,7 @@ Two protocols, every preset, the same seeds and the same contexts for every meth
   ESR of the greedy policy at the same fixed contexts is recorded after every refit too.
 
 Per method: throws until the mean ESR first reaches 90% and 99% (bootstrap 95% interval over
-seeds), ESR at 50/100/300 training throws, misses while learning (failed throws among the first
+seeds), ESR at 30/50/100/300 training throws, misses while learning (failed throws among the first
 100 and 300 stones thrown, whatever they were thrown for) and wall time. Figures: ESR learning
 curves with 95% bands and misses against stones thrown; one Markdown table.
 
@@ -239,7 +239,7 @@ def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
 
         out[key] = reach(curves)
         out[key + "_ci"] = bootstrap_ci(curves, reach)
-    for n in (50, 100, 300):
+    for n in (30, 50, 100, 300):
         out[f"esr_{n}"] = esr_at(n_train, mean, n)
     for n in (100, 300):
         out[f"misses_{n}"] = float(misses[:, n - 1].mean()) if stones >= n else float("nan")
@@ -272,15 +272,16 @@ def _esr(x: float) -> str:
 def table(summary: dict[str, dict[str, Any]]) -> str:
     """The study's Markdown table."""
     rows = [
-        "| protocol | preset | throws to 90% | throws to 99% | ESR@50 | ESR@100 | ESR@300 "
-        "| misses /100 | misses /300 | wall s/run |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| protocol | preset | throws to 90% | throws to 99% | ESR@30 | ESR@50 | ESR@100 "
+        "| ESR@300 | misses /100 | misses /300 | wall s/run |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for key, s in summary.items():
         protocol, preset = key.split("/")
         rows.append(
             f"| {protocol} | {preset} | {_fmt(s['to_90'], s['to_90_ci'])} "
-            f"| {_fmt(s['to_99'], s['to_99_ci'])} | {_esr(s['esr_50'])} | {_esr(s['esr_100'])} "
+            f"| {_fmt(s['to_99'], s['to_99_ci'])} | {_esr(s['esr_30'])} | {_esr(s['esr_50'])} "
+            f"| {_esr(s['esr_100'])} "
             f"| {_esr(s['esr_300'])} | {_fmt(s['misses_100'], s.get('misses_100_ci'), 1, '-')} "
             f"| {_fmt(s['misses_300'], s.get('misses_300_ci'), 1, '-')} | {s['seconds_mean']:.0f} |"
         )

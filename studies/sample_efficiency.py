@@ -57,7 +57,9 @@ class SampleEfficiencyConfig:
             (e.g. gp-ucb:kappa=2).
         paper_presets: Presets run in the paper protocol (default: the same as presets).
         protocols: Protocols run: sequential and/or paper.
-        seeds: Number of repetitions (seeds 0..seeds-1), the same for every method.
+        seeds: Number of repetitions (seeds first_seed..first_seed+seeds-1), the same for every
+            method.
+        first_seed: First seed (more seeds for a study already run: --first-seed 10).
         throws: Training throws per run.
         eval_every: Sequential protocol: score the greedy policy every this many throws.
         eval_contexts: Fixed random contexts at which the greedy policy is scored.
@@ -77,6 +79,7 @@ class SampleEfficiencyConfig:
     paper_presets: tuple[str, ...] = ()
     protocols: tuple[str, ...] = ("sequential", "paper")
     seeds: int = 10
+    first_seed: int = 0
     throws: int = 300
     eval_every: int = 10
     eval_contexts: int = 200
@@ -347,7 +350,7 @@ def tasks_for(cfg: SampleEfficiencyConfig, save: str = "") -> list[dict[str, Any
             throws = cfg.throws
             if protocol == "sequential" and parse_preset(preset)[0] == "paper" and cfg.paper_throws:
                 throws = cfg.paper_throws
-            for seed in range(cfg.seeds):
+            for seed in range(cfg.first_seed, cfg.first_seed + cfg.seeds):
                 tasks.append(
                     {
                         "protocol": protocol,

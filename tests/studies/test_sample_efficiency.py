@@ -75,6 +75,10 @@ def test_preset_specs_pass_options_and_paper_presets_pick_the_paper_rows():
         parse_preset("gp-ucb:kappa")
     cfg = se.SampleEfficiencyConfig(presets=("paper", "gp-ucb:kappa=2"), paper_presets=("paper",))
     rows = {(t["protocol"], t["preset"]) for t in se.tasks_for(cfg)}
+    more = se.SampleEfficiencyConfig(
+        presets=("paper",), protocols=("paper",), seeds=3, first_seed=10
+    )
+    assert [t["seed"] for t in se.tasks_for(more)] == [10, 11, 12]
     assert rows == {("sequential", "paper"), ("sequential", "gp-ucb:kappa=2"), ("paper", "paper")}
     from bothrow import Controller
 

@@ -140,5 +140,12 @@ def _gp_best(
     kappa: float = 1.0,
     **kwargs: Any,
 ) -> Controller:
-    """The recommended GP controller: the GP classifier with latent UCB, ``kappa = 1``."""
+    """The recommended GP controller: latent UCB, ``kappa = 1``, 256 inducing points.
+
+    ``gp-ucb`` with twice the inducing points, so the posterior stays exact (no subset of the
+    throws) for the first 256 throws: on the projectile simulator its greedy ESR after 300
+    throws is 0.996 against gp-ucb's 0.992, at about 1.8x the refit cost (the sample-efficiency
+    study's ablations).
+    """
+    kwargs.setdefault("max_inducing", 256)
     return _gp_ucb_named("gp", space, seed, refit_every, kappa, kwargs)

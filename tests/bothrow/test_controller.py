@@ -174,3 +174,19 @@ def test_initial_design_throws_sobol_points_then_asks_the_acquisition():
     np.testing.assert_array_equal(again.act(0.17), acts[0])
     with pytest.raises(InvalidInput, match="initial_design=-1"):
         Controller.preset("gp-ucb", seed=1, initial_design=-1)
+
+
+def test_gp_preset_is_ucb_with_256_inducing_points():
+    gp = Controller.preset("gp", seed=4)
+    assert gp.acquisition.kappa == 1.0 and gp.model.max_inducing == 256
+    ucb = Controller.preset("gp-ucb", seed=4, max_inducing=256)
+    cell = ProjectileCell(seed=4)
+    ctx = np.random.default_rng(5)
+    for _ in range(6):
+        s = float(cell.space.context.sample(ctx)[0])
+        a, b = gp.act(s), ucb.act(s)
+        np.testing.assert_array_equal(a, b)
+        r = cell.throw(s, a)
+        gp.observe(s, a, r)
+        ucb.observe(s, b, r)
+    assert Controller.preset("gp", seed=4, max_inducing=64).model.max_inducing == 64

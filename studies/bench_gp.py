@@ -45,16 +45,16 @@ def _timed(fn: Callable[[], object], repeats: int) -> np.ndarray:
     return np.asarray(out)
 
 
-def bench_fits(sizes: Sequence[int]) -> None:
+def bench_fits(sizes: Sequence[int], max_inducing: int = 128) -> None:
     """Cold fit and warm refit (one more throw) at each size."""
     from bothrow.models import GPClassifier
 
-    print("GP classifier fit (paper space, d = 4, <= 128 inducing points)")
+    print(f"GP classifier fit (paper space, d = 4, <= {max_inducing} inducing points)")
     print(f"{'throws':>8} {'cold s':>8} {'steps':>6} {'warm ms':>8} {'steps':>6} {'M':>5}")
     for n in sizes:
         X, y = _data(n + 1)
         t = time.perf_counter()
-        cold = GPClassifier(X.shape[1]).fitted(X[:n], y[:n])
+        cold = GPClassifier(X.shape[1], max_inducing=max_inducing).fitted(X[:n], y[:n])
         t_cold = time.perf_counter() - t
         t = time.perf_counter()
         warm = cold.fitted(X, y)
@@ -76,7 +76,7 @@ def bench_decisions(repeats: int, n: int = 300) -> None:
     rng = np.random.default_rng(2)
     contexts = rng.uniform(-0.2, 0.2, repeats)
     rows = []
-    for name in ("paper", "gp-greedy", "gp-ucb", "gp-ts", "gp-ei", "gp-bald"):
+    for name in ("paper", "gp-greedy", "gp-ucb", "gp-ts", "gp-ei", "gp-bald", "gp"):
         ctrl = Controller.preset(name, seed=0, space=space, refit_every=0)
         ctrl.install(ctrl.model.fitted(X, y, seed=0))
         it = iter(np.tile(contexts, 2))
@@ -104,9 +104,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--sizes", type=int, nargs="+", default=[50, 300, 1000, 10000])
     parser.add_argument("--repeats", type=int, default=30, help="decisions timed per preset")
+    parser.add_argument(
+        "--inducing", type=int, nargs="+", default=[128, 256], help="inducing-point caps timed"
+    )
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
-    bench_fits(args.sizes)
+    for m in args.inducing:
+        bench_fits(args.sizes, m)
+        print()
     bench_decisions(args.repeats)
     return 0
 

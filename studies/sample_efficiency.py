@@ -312,7 +312,9 @@ def plot(summary: dict[str, dict[str, Any]], folder: Path, cell: str) -> list[Pa
         for level in (0.9, 0.99):
             ax.axhline(level, color="grey", lw=0.7, ls="--")
         ax.set_xlabel("training throws")
-        ax.set_ylabel("ESR of the greedy policy (exact)")
+        # The rim world has no closed form: its ESR is estimated from rollouts (--rim-repeats).
+        scored = "exact" if cell == "projectile" else "simulated"
+        ax.set_ylabel(f"ESR of the greedy policy ({scored})")
         ax.set_ylim(0.0, 1.01)
         ax.set_title(f"{protocol} protocol, {cell} simulator")
         ax.grid(alpha=0.3)

@@ -232,6 +232,7 @@ def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
         "band": [[b[0] for b in band], [b[1] for b in band]],
         "misses_mean": misses.mean(axis=0),
         "seconds_mean": float(np.mean([r["seconds"] for r in runs])),
+        "seeds": len(runs),
         "failed_refits": int(sum(r["failed_refits"] for r in runs)),
     }
     for level in (0.9, 0.99):
@@ -275,14 +276,14 @@ def _esr(x: float) -> str:
 def table(summary: dict[str, dict[str, Any]]) -> str:
     """The study's Markdown table."""
     rows = [
-        "| protocol | preset | throws to 90% | throws to 99% | ESR@30 | ESR@50 | ESR@100 "
+        "| protocol | preset | seeds | throws to 90% | throws to 99% | ESR@30 | ESR@50 | ESR@100 "
         "| ESR@300 | misses /100 | misses /300 | wall s/run |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for key, s in summary.items():
         protocol, preset = key.split("/")
         rows.append(
-            f"| {protocol} | {preset} | {_fmt(s['to_90'], s['to_90_ci'])} "
+            f"| {protocol} | {preset} | {s['seeds']} | {_fmt(s['to_90'], s['to_90_ci'])} "
             f"| {_fmt(s['to_99'], s['to_99_ci'])} | {_esr(s['esr_30'])} | {_esr(s['esr_50'])} "
             f"| {_esr(s['esr_100'])} "
             f"| {_esr(s['esr_300'])} | {_fmt(s['misses_100'], s.get('misses_100_ci'), 1, '-')} "

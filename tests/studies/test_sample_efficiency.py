@@ -58,7 +58,7 @@ def test_summary_figures_follow_the_curves():
     assert s["to_90"] == 20 and s["to_99"] == 30
     assert s["mean"].tolist() == pytest.approx([0.6, 0.9, 0.99])
     assert s["misses_mean"].tolist() == [0.5, 0.5, 0.5, 1.0]
-    assert s["seconds_mean"] == 2.0
+    assert s["seconds_mean"] == 2.0 and s["seeds"] == 2
     assert np.isnan(s["esr_50"]) and np.isnan(s["misses_100"])
 
 

@@ -144,8 +144,8 @@ def _gp_best(
 
     ``gp-ucb`` with twice the inducing points, so the posterior stays exact (no subset of the
     throws) for the first 256 throws: on the projectile simulator its greedy ESR after 300
-    throws is 0.996 against gp-ucb's 0.992, at about 3x the refit cost at 300-1,000 throws
-    (the sample-efficiency study and ``studies/bench_gp.py``).
+    throws is 0.997 against gp-ucb's 0.995 (20 seeds), at about 3x the refit cost at 300-1,000
+    throws (the sample-efficiency study and ``studies/bench_gp.py``).
     """
     kwargs.setdefault("max_inducing", 256)
     return _gp_ucb_named("gp", space, seed, refit_every, kappa, kwargs)

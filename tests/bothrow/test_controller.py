@@ -6,11 +6,17 @@ from bothrow.errors import FitWarning
 from sims import ProjectileCell
 
 
-def _run(ctrl, cell, n):
-    for _ in range(n):
+def _run(ctrl, cell, n, after=None):
+    """``n`` throws at the cell's objects; ``after(i)`` runs after throw ``i``; the actions."""
+    actions = []
+    for i in range(n):
         s = cell.next_object()
         a = ctrl.act(s)
+        actions.append(a)
         ctrl.observe(s, a, cell.throw(s, a))
+        if after is not None:
+            after(i)
+    return np.array(actions)
 
 
 def test_random_before_first_fit_and_in_bounds():
@@ -50,20 +56,15 @@ def test_determinism_by_seed():
 
 def test_scoring_with_its_own_generator_leaves_the_trajectory_alone():
     def trajectory(score_every):
-        cell = ProjectileCell(seed=2)
         ctrl = Controller.preset("paper", seed=3, refit_every=10)
-        ctx = np.random.default_rng(4)
         score_rng = np.random.default_rng(5)
-        actions = []
-        for i in range(40):
-            s = float(cell.space.context.sample(ctx)[0])
-            a = ctrl.act(s)
-            actions.append(a)
-            ctrl.observe(s, a, cell.throw(s, a))
+
+        def score(i):
             if score_every and i % score_every == 0:
                 ctrl.best_many([-0.1, 0.0, 0.1], rng=score_rng)
                 ctrl.best(0.05, rng=score_rng)
-        return np.array(actions)
+
+        return _run(ctrl, ProjectileCell(seed=2), 40, score)
 
     np.testing.assert_array_equal(trajectory(0), trajectory(3))
     np.testing.assert_array_equal(trajectory(0), trajectory(7))
@@ -72,21 +73,10 @@ def test_scoring_with_its_own_generator_leaves_the_trajectory_alone():
 def test_scoring_with_the_controllers_generator_changes_the_trajectory():
     # The counterpart of the test above: without a generator of its own, best_many advances the
     # controller's random state (which is why studies pass one).
-    cell = ProjectileCell(seed=2)
-    runs = []
-    for score in (False, True):
-        ctrl = Controller.preset("paper", seed=3, refit_every=10)
-        ctx = np.random.default_rng(4)
-        acts = []
-        for _ in range(30):
-            s = float(cell.space.context.sample(ctx)[0])
-            a = ctrl.act(s)
-            acts.append(a)
-            ctrl.observe(s, a, 1 if a[0] > 0.085 else 0)
-            if score:
-                ctrl.best_many([-0.1, 0.0, 0.1])
-        runs.append(np.array(acts))
-    assert not np.array_equal(runs[0], runs[1])
+    plain = _run(Controller.preset("paper", seed=3, refit_every=10), ProjectileCell(seed=2), 30)
+    ctrl = Controller.preset("paper", seed=3, refit_every=10)
+    scored = _run(ctrl, ProjectileCell(seed=2), 30, lambda i: ctrl.best_many([-0.1, 0.0, 0.1]))
+    assert not np.array_equal(plain, scored)
 
 
 def test_unknown_outcomes_are_counted_not_trained_on():
@@ -151,16 +141,9 @@ def test_mlp_has_no_interval():
 def test_initial_design_throws_sobol_points_then_asks_the_acquisition():
     from scipy.stats import qmc
 
-    cell = ProjectileCell(seed=0)
     ctrl = Controller.preset("gp-ucb", seed=1, initial_design=8)
-    ctx = np.random.default_rng(2)
-    acts = []
-    for _ in range(10):
-        s = float(cell.space.context.sample(ctx)[0])
-        a = ctrl.act(s)
-        acts.append(a)
-        ctrl.observe(s, a, cell.throw(s, a))
-    U = ctrl.space.action.to_unit(np.array(acts[:8]))
+    acts = _run(ctrl, ProjectileCell(seed=0), 10)
+    U = ctrl.space.action.to_unit(acts[:8])
     # A scrambled Sobol point set: one point in each half of every axis, four of each.
     assert all(np.sum(U[:, j] < 0.5) == 4 for j in range(3))
     assert qmc.discrepancy(U) < qmc.discrepancy(np.random.default_rng(0).random((8, 3)))

@@ -29,6 +29,7 @@ __all__ = [
     "make_cell",
     "make_executor",
     "output_dir",
+    "parse_preset",
     "run_all",
     "true_esr",
     "write_json",

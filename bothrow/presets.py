@@ -10,7 +10,7 @@ from bothrow.acquisition.bald import BALD
 from bothrow.acquisition.base import Acquisition
 from bothrow.acquisition.ei import ExpectedImprovement
 from bothrow.acquisition.greedy import EpsilonGreedy, Greedy
-from bothrow.acquisition.thompson import ThompsonSampling
+from bothrow.acquisition.thompson import ThompsonOrGreedy, ThompsonSampling
 from bothrow.acquisition.ucb import LowerConfidenceBound, UpperConfidenceBound
 from bothrow.controller import Controller, register_preset
 from bothrow.errors import InvalidInput
@@ -195,7 +195,14 @@ def _physics_controller(
     from bothrow.models.physics import PhysicsGP
 
     policy = kwargs.pop("policy", "ts")
-    acquisitions = {"ts": ThompsonSampling, "greedy": Greedy, "ucb": UpperConfidenceBound}
+    # Only ``policy=ts-greedy`` takes ``greedy_rate``; elsewhere it is an unknown option.
+    greedy_rate = kwargs.pop("greedy_rate", 0.5) if policy == "ts-greedy" else 0.5
+    acquisitions: dict[str, Any] = {
+        "ts": ThompsonSampling,
+        "greedy": Greedy,
+        "ucb": UpperConfidenceBound,
+        "ts-greedy": lambda **kw: ThompsonOrGreedy(greedy_rate, ThompsonSampling(**kw)),
+    }
     if policy not in acquisitions:
         raise InvalidInput(f"policy={policy!r} is not one of {', '.join(acquisitions)}")
     greedy_policy = kwargs.pop("greedy", "mean")
@@ -206,6 +213,7 @@ def _physics_controller(
     kwargs.setdefault("raw_samples", 512)
     acq = acquisitions[policy](**_restarts(kwargs))
     model_keys: tuple[str, ...] = ("description", "particles", "predict_particles", "residual")
+    model_keys += ("residual_scale",)
     model_keys += ("max_inducing", "kernel", "maxiter", "warm_maxiter")
     model_kwargs = {k: kwargs.pop(k) for k in model_keys if k in kwargs}
     if "cell" in kwargs:

@@ -13,7 +13,7 @@ from bothrow.acquisition.ei import (
     expected_probability_improvement,
 )
 from bothrow.acquisition.greedy import EpsilonGreedy, Greedy
-from bothrow.acquisition.thompson import PathSample, ThompsonSampling
+from bothrow.acquisition.thompson import PathSample, ThompsonOrGreedy, ThompsonSampling
 from bothrow.acquisition.ucb import LatentUCB, LowerConfidenceBound, UpperConfidenceBound
 
 __all__ = [
@@ -28,6 +28,7 @@ __all__ = [
     "ProbabilityEI",
     "ProbabilityOfSuccess",
     "ProbitBALD",
+    "ThompsonOrGreedy",
     "ThompsonSampling",
     "UpperConfidenceBound",
     "bald_information",

@@ -177,6 +177,8 @@ def _screened_starts(
 LOCAL_RADIUS = (0.1, 0.004)
 LOCAL_POINTS = 32
 LOCAL_ROUNDS = 12
+#: A round whose gain is below this keeps the better point but shrinks the cloud all the same.
+LOCAL_TOLERANCE = 0.0
 
 
 def _local_search(
@@ -218,9 +220,10 @@ def _local_search(
             v = acqf(_joint(contexts, cloud.reshape(m, k * n, d_a)))
             top, j = v.reshape(m, k, n).max(dim=-1)
             better = top > value
+            gained = top > value + LOCAL_TOLERANCE
             best = torch.where(better.unsqueeze(-1), cloud[rows, cols, j], best)
             value = torch.where(better, top, value)
-            radius = torch.where(better[..., None, None], radius, radius / 2.5)
+            radius = torch.where(gained[..., None, None], radius, radius / 2.5)
     i = value.argmax(dim=1)
     return best[torch.arange(m), i], value[torch.arange(m), i]
 

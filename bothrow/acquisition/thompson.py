@@ -9,9 +9,10 @@ from botorch.utils.transforms import t_batch_mode_transform
 from torch import Tensor
 
 from bothrow.acquisition.base import Acquisition
+from bothrow.errors import InvalidInput
 from bothrow.models.base import SuccessModel
 
-__all__ = ["PathSample", "ThompsonSampling"]
+__all__ = ["PathSample", "ThompsonOrGreedy", "ThompsonSampling"]
 
 
 class PathSample(AcquisitionFunction):
@@ -76,3 +77,73 @@ class ThompsonSampling(Acquisition):
         """A :class:`PathSample` of ``model`` seeded from ``rng``."""
         gen = torch.Generator().manual_seed(int(rng.integers(2**63 - 1)))
         return PathSample(model, gen, self.num_features)
+
+
+class ThompsonOrGreedy(Acquisition):
+    """Thompson sampling, with a fraction of the throws the greedy throw instead.
+
+    Thompson sampling throws what one plausible world says is best; the greedy throw is what
+    the whole posterior says is best, and the two can differ for many throws (a greedy action
+    that no sampled world prefers is never tried, so nothing checks it). Throwing the greedy
+    action a fraction ``greedy_rate`` of the time tests the action the controller would
+    exploit, where the model is least checked for what it matters most.
+
+    Args:
+        greedy_rate: Probability in [0, 1] that a throw is the greedy one.
+        thompson: The Thompson-sampling policy of the other throws.
+        greedy: The greedy policy (the controller's, for the same search settings).
+    """
+
+    name = "thompson-greedy"
+    deterministic = False
+
+    def __init__(
+        self,
+        greedy_rate: float = 0.5,
+        thompson: ThompsonSampling | None = None,
+        greedy: Acquisition | None = None,
+    ) -> None:
+        from bothrow.acquisition.greedy import Greedy
+
+        rate = float(greedy_rate)
+        if not 0.0 <= rate <= 1.0:
+            raise InvalidInput(f"greedy_rate={greedy_rate!r} is outside [0, 1]")
+        self.greedy_rate = rate
+        self.thompson = thompson or ThompsonSampling()
+        self.greedy = greedy or Greedy(self.thompson.num_restarts, self.thompson.raw_samples)
+        super().__init__(self.thompson.num_restarts, self.thompson.raw_samples)
+
+    @property
+    def maxiter(self) -> int:  # noqa: D102 - the searches' setting, shared by both policies
+        return self.thompson.maxiter
+
+    @maxiter.setter
+    def maxiter(self, value: int) -> None:
+        self.thompson.maxiter = self.greedy.maxiter = int(value)
+
+    def function(
+        self, model: SuccessModel, contexts: Tensor, rng: np.random.Generator
+    ) -> AcquisitionFunction:
+        """The Thompson-sampling function (a fresh draw)."""
+        return self.thompson.function(model, contexts, rng)
+
+    def choose_many(
+        self,
+        model: SuccessModel,
+        contexts: Tensor,
+        action_dim: int,
+        rng: np.random.Generator,
+        seeds: Tensor | None = None,
+    ) -> Tensor:
+        """Each of the ``m`` contexts greedy with probability ``greedy_rate``, else sampled."""
+        contexts = contexts.to(torch.float64).reshape(-1, contexts.shape[-1])
+        greedy = torch.as_tensor(rng.random(contexts.shape[0]) < self.greedy_rate)
+        out = torch.empty(contexts.shape[0], action_dim, dtype=torch.float64)
+        for policy, rows in ((self.greedy, greedy), (self.thompson, ~greedy)):
+            if bool(rows.any()):
+                part = None if seeds is None else seeds[rows]
+                out[rows] = policy.choose_many(model, contexts[rows], action_dim, rng, part)
+        return out
+
+    def __repr__(self) -> str:
+        return f"ThompsonOrGreedy(greedy_rate={self.greedy_rate})"

@@ -398,6 +398,7 @@ class PhysicsGP(GPClassifier):
         particles: int = 512,
         predict_particles: int = 16,
         residual: bool = True,
+        residual_scale: float = 1.0,
         seed: int = 0,
         _posterior: LandingPosterior | None = None,
         _gp: _LatentGP | None = None,
@@ -416,6 +417,17 @@ class PhysicsGP(GPClassifier):
         self.description = description
         self.sides = bool(sides)
         self.residual = bool(residual)
+        scale = float(residual_scale)
+        if not (math.isfinite(scale) and scale > 0.0):
+            raise InvalidInput(f"residual_scale={residual_scale!r} must be a positive number")
+        self.residual_scale = scale
+        if scale != 1.0:
+            # Gamma(2, 2 / scale): prior mean ``scale``, the fit starting at its mode.
+            self.priors = GPPriors(
+                outputscale=(2.0, 2.0 / scale),
+                mean=RESIDUAL_PRIORS.mean,
+                init_outputscale=scale / 2,
+            )
         self.gp_options = dict(gp_options)
         self.cell_posterior = _posterior or LandingPosterior(
             description, space, self.sides, particles, predict_particles, seed=seed
@@ -466,6 +478,7 @@ class PhysicsGP(GPClassifier):
                 self.description,
                 self.sides,
                 residual=self.residual,
+                residual_scale=self.residual_scale,
                 _posterior=posterior,
                 _gp=gp,
                 **self.gp_options,

@@ -5,6 +5,7 @@ import pytest
 import torch
 
 from bothrow.acquisition import PathSample, ThompsonSampling, optimize_action
+from bothrow.errors import InvalidInput
 from bothrow.models import GPClassifier
 
 
@@ -62,3 +63,22 @@ def test_botorch_matheron_paths_serve_a_gp_without_its_own_sampler():
     for draws in (botorch_draws.detach(), ours.detach()):
         assert draws.mean(0).tolist() == pytest.approx(mu.tolist(), abs=0.25)
         assert draws.std(0).tolist() == pytest.approx(sd.tolist(), rel=0.2)
+
+
+def test_thompson_or_greedy_throws_the_greedy_action_at_its_rate(fixed_model, grid):
+    from bothrow.acquisition import Greedy, ThompsonOrGreedy
+
+    ctx = grid[:, 0, :1].repeat(40, 1)  # 200 contexts
+    always = ThompsonOrGreedy(1.0).choose_many(fixed_model, ctx, 1, np.random.default_rng(0))
+    greedy = Greedy(8, 256).choose_many(fixed_model, ctx, 1, np.random.default_rng(0))
+    # The greedy throw of this posterior (probit of mu / sqrt(1 + sd^2)) is one point a context.
+    assert torch.allclose(always, greedy, atol=1e-3)
+    never = ThompsonOrGreedy(0.0).choose_many(fixed_model, ctx, 1, np.random.default_rng(0))
+    half = ThompsonOrGreedy(0.5).choose_many(fixed_model, ctx, 1, np.random.default_rng(0))
+    is_greedy = (half - greedy).abs().reshape(-1) < 1e-3
+    assert not bool(((never - greedy).abs() < 1e-3).all())
+    assert 60 <= int(is_greedy.sum()) <= 140
+    again = ThompsonOrGreedy(0.5).choose_many(fixed_model, ctx, 1, np.random.default_rng(0))
+    assert torch.equal(half, again)
+    with pytest.raises(InvalidInput, match="greedy_rate=1.5"):
+        ThompsonOrGreedy(1.5)

@@ -223,3 +223,17 @@ def test_derivative_free_search_finds_the_dense_optimum():
             dense = model.probability(torch.cat([c.expand(len(grid), 1), grid], 1)).max()
             found = model.probability(torch.cat([c, a]).reshape(1, -1))[0]
             assert float(found) >= float(dense) - 0.02
+
+
+def test_mixed_policy_and_residual_scale_are_preset_options():
+    ctrl = Controller.preset("gp-phys-sides:policy=ts-greedy,greedy_rate=0.25", seed=0)
+    assert ctrl.acquisition.greedy_rate == 0.25
+    assert ctrl.acquisition.maxiter == 0 and ctrl.acquisition.greedy.maxiter == 0
+    wide = Controller.preset("gp-phys:residual_scale=4", seed=0).model
+    assert wide.priors.outputscale == (2.0, 0.5)
+    assert float(wide.model.covar_module.outputscale.detach()) == pytest.approx(2.0)
+    assert Controller.preset("gp-phys", seed=0).model.priors.outputscale == (2.0, 2.0)
+    with pytest.raises(InvalidInput, match="unknown option"):
+        Controller.preset("gp-phys:greedy_rate=0.3")
+    with pytest.raises(InvalidInput, match="residual_scale=-1"):
+        Controller.preset("gp-phys:residual_scale=-1")

@@ -178,7 +178,7 @@ LOCAL_RADIUS = (0.1, 0.004)
 LOCAL_POINTS = 32
 LOCAL_ROUNDS = 12
 #: A round whose gain is below this keeps the better point but shrinks the cloud all the same.
-LOCAL_TOLERANCE = 0.0
+LOCAL_TOLERANCE = 1e-3
 
 
 def _local_search(

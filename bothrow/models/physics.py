@@ -60,8 +60,21 @@ from bothrow.space import Space, paper_space
 
 __all__ = ["LandingPosterior", "PhysicsGP"]
 
-#: The residual starts small (the physics explains most of it) and may grow with the data.
-RESIDUAL_PRIORS = GPPriors(outputscale=(2.0, 2.0), mean=(0.0, 0.5), init_outputscale=0.5)
+
+def residual_priors(scale: float) -> GPPriors:
+    """The residual's priors: output scale Gamma(2, 2 / scale) (mean ``scale``), from its mode.
+
+    ``scale`` says how wrong the physics may be where no throw has been made, as a variance on
+    the probit scale; the constant is N(0, 0.5^2), the physics unbiased until data say so.
+    """
+    return GPPriors(outputscale=(2.0, 2.0 / scale), mean=(0.0, 0.5), init_outputscale=scale / 2)
+
+
+#: Prior mean of the residual's output scale: where nothing was thrown, the physics may be off
+#: by about 2 on the probit scale (a predicted 0.98 could truly be anywhere from 0.5 to 1), so
+#: the greedy throw prefers the actions that throws have confirmed.
+RESIDUAL_SCALE = 4.0
+RESIDUAL_PRIORS = residual_priors(RESIDUAL_SCALE)
 
 _PROB_FLOOR = 1e-9
 
@@ -398,7 +411,7 @@ class PhysicsGP(GPClassifier):
         particles: int = 512,
         predict_particles: int = 16,
         residual: bool = True,
-        residual_scale: float = 1.0,
+        residual_scale: float = RESIDUAL_SCALE,
         seed: int = 0,
         _posterior: LandingPosterior | None = None,
         _gp: _LatentGP | None = None,
@@ -421,13 +434,8 @@ class PhysicsGP(GPClassifier):
         if not (math.isfinite(scale) and scale > 0.0):
             raise InvalidInput(f"residual_scale={residual_scale!r} must be a positive number")
         self.residual_scale = scale
-        if scale != 1.0:
-            # Gamma(2, 2 / scale): prior mean ``scale``, the fit starting at its mode.
-            self.priors = GPPriors(
-                outputscale=(2.0, 2.0 / scale),
-                mean=RESIDUAL_PRIORS.mean,
-                init_outputscale=scale / 2,
-            )
+        if scale != RESIDUAL_SCALE:
+            self.priors = residual_priors(scale)
         self.gp_options = dict(gp_options)
         self.cell_posterior = _posterior or LandingPosterior(
             description, space, self.sides, particles, predict_particles, seed=seed

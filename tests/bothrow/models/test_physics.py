@@ -229,10 +229,10 @@ def test_mixed_policy_and_residual_scale_are_preset_options():
     ctrl = Controller.preset("gp-phys-sides:policy=ts-greedy,greedy_rate=0.25", seed=0)
     assert ctrl.acquisition.greedy_rate == 0.25
     assert ctrl.acquisition.maxiter == 0 and ctrl.acquisition.greedy.maxiter == 0
-    wide = Controller.preset("gp-phys:residual_scale=4", seed=0).model
-    assert wide.priors.outputscale == (2.0, 0.5)
-    assert float(wide.model.covar_module.outputscale.detach()) == pytest.approx(2.0)
-    assert Controller.preset("gp-phys", seed=0).model.priors.outputscale == (2.0, 2.0)
+    narrow = Controller.preset("gp-phys:residual_scale=1", seed=0).model
+    assert narrow.priors.outputscale == (2.0, 2.0)
+    assert float(narrow.model.covar_module.outputscale.detach()) == pytest.approx(0.5)
+    assert Controller.preset("gp-phys", seed=0).model.priors.outputscale == (2.0, 0.5)
     with pytest.raises(InvalidInput, match="unknown option"):
         Controller.preset("gp-phys:greedy_rate=0.3")
     with pytest.raises(InvalidInput, match="residual_scale=-1"):

@@ -26,11 +26,19 @@ T = TypeVar("T")
 __all__ = [
     "add_dataclass_arguments",
     "bootstrap_ci",
+    "ceiling",
+    "ceiling_table",
+    "fill_ceilings",
+    "first_reach",
+    "reach_of_ceiling",
     "make_cell",
     "make_executor",
+    "mean_ceiling",
     "output_dir",
     "parse_preset",
     "run_all",
+    "save_ceilings",
+    "seed_ceilings",
     "true_esr",
     "write_json",
 ]
@@ -133,6 +141,27 @@ def bootstrap_ci(
     return float(np.percentile(finite, 2.5)), float(np.percentile(finite, 97.5))
 
 
+def first_reach(n_train: np.ndarray, curve: np.ndarray, level: float) -> float:
+    """First number of training throws at which ``curve`` reaches ``level`` (nan if never)."""
+    hit = np.flatnonzero(curve >= level)
+    return float(n_train[hit[0]]) if hit.size else float("nan")
+
+
+def reach_of_ceiling(
+    n_train: np.ndarray, curves: np.ndarray, ceiling: float, level: float = 0.9
+) -> tuple[float, tuple[float, float]]:
+    """Throws until the mean of ``curves`` (seeds x points) first reaches ``level * ceiling``.
+
+    With its 95% bootstrap interval over seeds; nan (and a nan interval) for a nan ceiling.
+    """
+    target = level * ceiling
+
+    def reach(c: np.ndarray) -> float:
+        return first_reach(n_train, c.mean(axis=0), target)
+
+    return reach(curves), bootstrap_ci(curves, reach)
+
+
 def add_dataclass_arguments(parser: Any, config_type: type, skip: Iterable[str] = ()) -> None:
     """Add one ``--field`` option per dataclass field, its docstring line as help (cleanrl style).
 
@@ -205,3 +234,158 @@ def true_esr(cell: Any, S: np.ndarray, A: np.ndarray, seed: int, repeats: int = 
     if getattr(cell, "name", "") == "projectile":
         return float(np.mean(cell.success_probability(S, A)))
     return float(np.mean(cell.success_probability(S, A, repeats=repeats, seed=seed)))
+
+
+def ceiling(cell: Any, S: np.ndarray, seed: int, repeats: int) -> np.ndarray:
+    """Best true success probability at each context ``S`` that a dense search finds.
+
+    The world's *ceiling*: the best any policy can score there, as far as the search finds, so
+    a study reads its ESR against it. Projectile worlds: the exact probability on a
+    21 x 25 x 21 action grid, then the best action refined by a 5 x 5 x 5 grid around it. Rim
+    world: the 16 best actions of that search under the projectile model of the same geometry
+    and the 4 best of its refinement, each rolled out ``repeats`` times with common random
+    numbers drawn from ``seed`` (an estimate, like the rim ESR), and the best kept.
+
+    Two shortcuts leave every figure as the full search gives it, bit for bit: an exact
+    probability of 1 on every other grid point ends a projectile context's search (nothing
+    scores more), and a rim candidate that succeeds in every rollout ends its context's.
+
+    Args:
+        cell: A projectile cell (``name == "projectile"``) or a rim cell.
+        S: Contexts, shape ``n``.
+        seed: Seed of the rim world's common random numbers.
+        repeats: Rim world: rollouts per candidate action.
+
+    Returns:
+        Shape ``n``: the best success probability found at each context, in ``[0, 1]``.
+    """
+    from sims.projectile import ProjectileCell, ProjectileConfig
+
+    space = cell.space
+    lo, hi = space.action.lower_array, space.action.upper_array
+    shape = (21, 25, 21)
+    axes = [np.linspace(lo[i], hi[i], n) for i, n in enumerate(shape)]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    coarse = grid.reshape(*shape, 3)[::2, ::2, ::2].reshape(-1, 3)
+    step = (hi - lo) / (np.array(shape) - 1)
+    local = np.stack(np.meshgrid(*[np.linspace(-1, 1, 5)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    exact = getattr(cell, "name", "") == "projectile"
+    proxy = cell
+    if not exact:
+        c = cell.config
+        proxy = ProjectileCell(
+            config=ProjectileConfig(
+                move=c.move,
+                bucket_near=c.bucket_near,
+                bucket_far=c.bucket_far,
+                rim_height=c.rim_height,
+            ),
+            space=space,
+        )
+
+    def prob(s: float, A: np.ndarray, **kw: Any) -> np.ndarray:
+        return np.asarray(proxy.success_probability(np.full(len(A), s), A, **kw))
+
+    best = np.zeros(len(S))
+    for i, s in enumerate(S):
+        if exact and prob(s, coarse, nodes=33).max() == 1.0:
+            best[i] = 1.0
+            continue
+        p = prob(s, grid, nodes=33)
+        top = grid[np.argsort(-p)[:16]]
+        fine = np.clip(top[0] + local * step, lo, hi)
+        if exact:
+            best[i] = max(p.max(), prob(s, fine).max())
+            continue
+        cand = np.vstack([top, fine[np.argsort(-prob(s, fine))[:4]]])
+        for a in cand:
+            q = float(cell.success_probability(s, a, repeats=repeats, seed=seed)[0])
+            best[i] = max(best[i], q)
+            if q == 1.0:
+                break
+    return best
+
+
+def fill_ceilings(
+    runs: list[dict[str, Any]],
+    fn: Callable[..., float],
+    task_of: Callable[[dict[str, Any]], dict[str, Any]],
+    workers: int | None = None,
+    scheduler: str | None = None,
+) -> None:
+    """Give every run that has no ``ceiling`` (a run saved before ceilings were) its ceiling.
+
+    ``fn(**task_of(run))`` computes it, once per distinct task (runs of one world and seed share
+    it), in parallel like the runs.
+    """
+    missing = [r for r in runs if r.get("ceiling") is None]
+    tasks: list[dict[str, Any]] = []
+    for r in missing:
+        if task_of(r) not in tasks:
+            tasks.append(task_of(r))
+    if not tasks:
+        return
+    print(f"computing the ceiling of {len(tasks)} world(s) for runs saved without one")
+    values = run_all(fn, tasks, workers=workers, scheduler=scheduler)
+    for r in missing:
+        r["ceiling"] = values[tasks.index(task_of(r))]
+
+
+def mean_ceiling(runs: list[dict[str, Any]]) -> float:
+    """The mean of the runs' ceilings; nan where a run has none (saved before ceilings were)."""
+    values = [r.get("ceiling") for r in runs]
+    return float(np.mean(values)) if None not in values else float("nan")
+
+
+def seed_ceilings(
+    fn: Callable[..., float],
+    tasks: dict[int, dict[str, Any]],
+    cell: str,
+    folder: Path,
+    contexts: str,
+    rollouts: int,
+    workers: int | None = None,
+    scheduler: str | None = None,
+) -> tuple[dict[int, float], str]:
+    """Each seed's ceiling on simulator ``cell``, ``fn(**tasks[seed])``, in parallel like runs.
+
+    Saved to ``folder`` (:func:`save_ceilings`; ``contexts`` says where they were scored, and
+    ``rollouts`` per action is added for a simulator other than the projectile one).
+
+    Returns:
+        The ceilings (seed -> ceiling) and their Markdown table.
+    """
+    print(f"ceilings of {len(tasks)} seeds on the {cell} simulator")
+    values = run_all(fn, list(tasks.values()), workers=workers, scheduler=scheduler)
+    ceilings = dict(zip(tasks, values, strict=True))
+    if cell != "projectile":
+        contexts += f", {rollouts} rollouts per action"
+    return ceilings, save_ceilings(folder, {cell: list(ceilings.items())}, contexts)
+
+
+def save_ceilings(folder: Path, ceilings: dict[str, list[tuple[int, float]]], contexts: str) -> str:
+    """Write ``ceilings.json`` (world -> [[seed, ceiling], ...]) and ``ceilings.md`` to ``folder``.
+
+    Returns the Markdown table (:func:`ceiling_table`).
+    """
+    write_json(folder / "ceilings.json", ceilings)
+    text = ceiling_table(ceilings, contexts)
+    (folder / "ceilings.md").write_text(text)
+    return text
+
+
+def ceiling_table(ceilings: dict[str, list[tuple[int, float]]], contexts: str) -> str:
+    """Markdown table of each world's mean ceiling over seeds, from ``(seed, ceiling)`` pairs."""
+    rows = [
+        f"| world | seeds | ceiling (mean over seeds; {contexts}) | lowest seed |",
+        "|---|---|---|---|",
+    ]
+    for world, pairs in ceilings.items():
+        seeds = [s for s, _ in pairs]
+        values = np.asarray([c for _, c in pairs])
+        low = int(np.argmin(values))
+        span = f"{min(seeds)}-{max(seeds)}" if len(seeds) > 1 else str(seeds[0])
+        rows.append(
+            f"| {world} | {span} | {values.mean():.4f} | {values[low]:.4f} (seed {seeds[low]}) |"
+        )
+    return "\n".join(rows) + "\n"

@@ -10,7 +10,10 @@ Protocol (Marlier et al., Sec. II-C), repeated for each seed and each epsilon:
 Contexts come from a stream of their own (``seed``), identical for every epsilon, so every
 variant sees the same objects. The ESR is also scored as the mean *true* success probability of
 the 50 greedy actions (exact on the projectile simulator, 16 common-random-number repeats per
-action on the rim world), which removes the sampling noise of 50 throws.
+action on the rim world), which removes the sampling noise of 50 throws. Beside both: the
+world's *ceiling* at the same contexts, the mean best true success probability a dense search
+finds (about the best any policy can do; the same rollouts on the rim world), and the first
+dataset at which the mean ESR reaches 90% of it.
 
 Table I: 5-fold cross-validated ROC-AUC of the paper's eight architectures on the throws
 gathered by the epsilon = 0.1 runs.
@@ -18,6 +21,7 @@ gathered by the epsilon = 0.1 runs.
 Run ``bothrow study paper --help`` for the options. Example::
 
     bothrow study paper --seeds 10 --datasets 10 --out runs
+    bothrow study paper --ceiling-only --seeds 10 --datasets 10   # the ceilings alone
 """
 
 from __future__ import annotations
@@ -34,9 +38,14 @@ import numpy as np
 from studies.common import (
     add_dataclass_arguments,
     bootstrap_ci,
+    ceiling,
+    first_reach,
     make_cell,
+    mean_ceiling,
     output_dir,
+    reach_of_ceiling,
     run_all,
+    seed_ceilings,
     true_esr,
     write_json,
 )
@@ -60,7 +69,8 @@ class PaperConfig:
 
     Args:
         cell: Simulator registered in bothrow.cells (projectile or rim).
-        seeds: Number of repetitions (seeds 0..seeds-1).
+        seeds: Number of repetitions (seeds first_seed..first_seed+seeds-1).
+        first_seed: First seed.
         datasets: Number of datasets D_i after the initial random one.
         batch: Throws per dataset and per ESR measurement.
         epsilons: Exploration probabilities compared in Fig. 2.
@@ -69,10 +79,13 @@ class PaperConfig:
         workers: Parallel worker processes (default: all cores).
         scheduler: Dask scheduler address; runs go to that cluster instead of local processes.
         out: Folder that receives one subfolder per study run.
+        ceiling_only: Only compute and print each seed's ceiling at its scoring contexts (no
+            controller runs).
     """
 
     cell: str = "projectile"
     seeds: int = 10
+    first_seed: int = 0
     datasets: int = 10
     batch: int = 50
     epsilons: tuple[float, ...] = (0.0, 0.1, 0.2, 0.3)
@@ -81,10 +94,31 @@ class PaperConfig:
     workers: int = 0
     scheduler: str = ""
     out: str = "runs"
+    ceiling_only: bool = False
 
 
 #: Repeats per action when a simulator can only estimate its success probability.
 TRUE_ESR_REPEATS = 16
+
+
+def context_batches(cell: Any, seed: int, datasets: int, batch: int) -> list[np.ndarray]:
+    """A run's contexts, batch by batch in the order thrown, from the stream ``[seed, 1]``.
+
+    The initial random dataset's, then for each dataset the greedy (scored) throws' and the
+    training throws': the scoring contexts are ``[1::2]``, the same for every epsilon.
+    """
+    rng = np.random.default_rng([seed, 1])
+    return [cell.space.context.sample(rng, batch)[:, 0] for _ in range(2 * datasets + 1)]
+
+
+def seed_ceiling(cell_name: str, seed: int, datasets: int, batch: int) -> float:
+    """The world's ceiling for ``seed``: the mean best success probability at its scoring contexts.
+
+    On the rim world from ``TRUE_ESR_REPEATS`` rollouts per action, like its true ESR.
+    """
+    cell = make_cell(cell_name, seed=seed)
+    S = np.concatenate(context_batches(cell, seed, datasets, batch)[1::2])
+    return float(np.mean(ceiling(cell, S, seed, TRUE_ESR_REPEATS)))
 
 
 def run_paper_protocol(
@@ -98,10 +132,7 @@ def run_paper_protocol(
     torch.set_num_threads(1)
     cell = make_cell(cell_name, seed=seed)
     ctrl = Controller.preset("paper", seed=seed, epsilon=epsilon, refit_every=0)
-    ctx_rng = np.random.default_rng([seed, 1])
-
-    def contexts(n: int) -> np.ndarray:
-        return cell.space.context.sample(ctx_rng, n)[:, 0]
+    batches = iter(context_batches(cell, seed, datasets, batch))
 
     def throw_batch(S: np.ndarray, A: np.ndarray, learn: bool) -> np.ndarray:
         outcomes = np.empty(len(S))
@@ -113,17 +144,17 @@ def run_paper_protocol(
         return outcomes
 
     start = time.perf_counter()
-    S0 = contexts(batch)
+    S0 = next(batches)
     throw_batch(S0, ctrl.act_many(S0), learn=True)
     ctrl.refit()
     esr, esr_true, n_train = [], [], []
     for _ in range(datasets):
-        S = contexts(batch)
+        S = next(batches)
         A = ctrl.best_many(S)
         esr.append(float(np.mean(throw_batch(S, A, learn=False) == 1)))
         esr_true.append(true_esr(cell, S, A, seed=seed, repeats=TRUE_ESR_REPEATS))
         n_train.append(ctrl.n_observations)
-        S = contexts(batch)
+        S = next(batches)
         throw_batch(S, ctrl.act_many(S), learn=True)
         ctrl.refit()
     X, y = ctrl.training_data()
@@ -177,12 +208,6 @@ def cv_auc(
     return scores
 
 
-def first_reach(n_train: np.ndarray, curve: np.ndarray, level: float) -> float:
-    """First number of training throws at which ``curve`` reaches ``level`` (nan if never)."""
-    hit = np.flatnonzero(curve >= level)
-    return float(n_train[hit[0]]) if hit.size else float("nan")
-
-
 def summarise(runs: list[dict[str, Any]], key: str) -> dict[str, Any]:
     """Mean curve, 95% band and threshold figures for one epsilon's runs."""
     curves = np.asarray([r[key] for r in runs], dtype=float)
@@ -196,6 +221,9 @@ def summarise(runs: list[dict[str, Any]], key: str) -> dict[str, Any]:
     def reach(c: np.ndarray) -> float:
         return first_reach(n_train, c.mean(axis=0), 0.9)
 
+    # Against what the world allows.
+    ceil = mean_ceiling(runs)
+    to_90c, to_90c_ci = reach_of_ceiling(n_train, curves, ceil)
     return {
         "n_train": n_train,
         "mean": mean,
@@ -205,6 +233,10 @@ def summarise(runs: list[dict[str, Any]], key: str) -> dict[str, Any]:
         "final_mean": float(mean[-1]),
         "final_std": float(curves[:, -1].std(ddof=1)) if len(runs) > 1 else 0.0,
         "per_seed_throws_to_90": [first_reach(n_train, c, 0.9) for c in curves],
+        "ceiling": ceil,
+        "throws_to_90c": to_90c,
+        "throws_to_90c_ci": to_90c_ci,
+        "of_ceiling": float(mean[-1]) / ceil,
     }
 
 
@@ -221,6 +253,9 @@ def plot_fig2(summary: dict[str, Any], key: str, path: Path, cell: str) -> None:
         ax.plot(x, s[key]["mean"], marker="o", ms=3, label=f"epsilon = {eps}")
         ax.fill_between(x, s[key]["band"][0], s[key]["band"][1], alpha=0.2)
     ax.axhline(0.9, color="grey", lw=0.8, ls="--")
+    ceil = next(iter(summary.values()))[key]["ceiling"]
+    if np.isfinite(ceil):
+        ax.axhline(ceil, color="black", lw=0.9, ls="--", label=f"ceiling {ceil:.3f}")
     ax.set_xlabel("number of datasets (50 training throws each)")
     ax.set_ylabel(
         "true ESR of the greedy policy" if key == "esr_true" else "ESR (50 greedy throws)"
@@ -243,6 +278,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     out = output_dir(cfg.out, "paper", cfg.cell)
     write_json(out / "config.json", asdict(cfg))
     workers = cfg.workers or None
+    scheduler = cfg.scheduler or None
+    seeds = range(cfg.first_seed, cfg.first_seed + cfg.seeds)
+    ceilings, text = seed_ceilings(
+        seed_ceiling,
+        {
+            s: {"cell_name": cfg.cell, "seed": s, "datasets": cfg.datasets, "batch": cfg.batch}
+            for s in seeds
+        },
+        cfg.cell,
+        out,
+        f"{cfg.datasets} x {cfg.batch} scoring contexts per seed",
+        TRUE_ESR_REPEATS,
+        workers,
+        scheduler,
+    )
+    if cfg.ceiling_only:
+        print(text)
+        print(f"results in {out}")
+        return 0
     tasks = [
         {
             "cell_name": cfg.cell,
@@ -252,10 +306,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             "batch": cfg.batch,
         }
         for eps in cfg.epsilons
-        for seed in range(cfg.seeds)
+        for seed in seeds
     ]
     print(f"paper study on {cfg.cell}: {len(tasks)} runs")
-    results = run_all(run_paper_protocol, tasks, workers=workers, scheduler=cfg.scheduler or None)
+    results = run_all(run_paper_protocol, tasks, workers=workers, scheduler=scheduler)
+    for r in results:
+        r["ceiling"] = ceilings[r["seed"]]
     write_json(out / "runs.json", [{k: v for k, v in r.items() if k not in "Xy"} for r in results])
     keys = ["esr", "esr_true"]
     summary: dict[str, Any] = {}
@@ -267,15 +323,21 @@ def main(argv: Sequence[str] | None = None) -> int:
         plot_fig2(summary, k, out / f"fig2_{k}.png", cfg.cell)
 
     print(f"\nESR of the greedy policy ({cfg.seeds} seeds; mean over seeds; +/- std at the end)")
-    head = f"{'epsilon':>8} {'metric':>10} {'to 90% (95% CI)':>22} {'after last':>16}"
+    head = (
+        f"{'epsilon':>8} {'metric':>10} {'to 90% (95% CI)':>22} {'after last':>16}"
+        f" {'ceiling':>8} {'to 90% of ceiling':>22} {'of ceiling':>10}"
+    )
     print(head)
     for eps, s in summary.items():
         for k in keys:
             r = s[k]
             lo, hi = r["throws_to_90_ci"]
+            clo, chi = r["throws_to_90c_ci"]
             print(
                 f"{eps:>8} {k:>10} {r['throws_to_90']:>8.0f} ({lo:>5.0f}-{hi:<5.0f})"
                 f"    {r['final_mean']:.3f} +/- {r['final_std']:.3f}"
+                f" {r['ceiling']:>8.3f} {r['throws_to_90c']:>8.0f} ({clo:>5.0f}-{chi:<5.0f})"
+                f" {r['of_ceiling']:>10.3f}"
             )
 
     if cfg.table1:

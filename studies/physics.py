@@ -23,6 +23,7 @@ first scoring at which the mean ESR reaches 0.9 times the mean ceiling).
 Example::
 
     bothrow study physics --worlds prior --seeds 10 --throws 100 --out runs
+    bothrow study physics --ceiling-only --seeds 10   # the ceilings alone
 """
 
 from __future__ import annotations
@@ -41,13 +42,18 @@ import numpy as np
 from studies.common import (
     add_dataclass_arguments,
     bootstrap_ci,
+    ceiling,
+    fill_ceilings,
+    first_reach,
     output_dir,
     parse_preset,
+    reach_of_ceiling,
     run_all,
+    save_ceilings,
     true_esr,
     write_json,
 )
-from studies.sample_efficiency import esr_at, first_reach
+from studies.sample_efficiency import esr_at
 
 WORLDS = ("prior", "mismatch", "rim")
 
@@ -70,7 +76,11 @@ class PhysicsStudyConfig:
         workers: Parallel worker processes (default: all cores).
         out: Folder that receives the study's results.
         figures: Also copy the figures and the table to this folder.
-        from_runs: Instead of running, summarise these run files (runs/*.json).
+        from_runs: Instead of running, summarise these run files (runs/*.json); a run saved
+            without a ceiling gets it computed from eval_contexts, rim_repeats and
+            mismatch_latency.
+        ceiling_only: Only compute and print each world's ceiling per seed at its scoring
+            contexts (no controller runs).
     """
 
     worlds: tuple[str, ...] = WORLDS
@@ -87,6 +97,7 @@ class PhysicsStudyConfig:
     out: str = "runs"
     figures: str = ""
     from_runs: tuple[str, ...] = ()
+    ceiling_only: bool = False
 
 
 def make_world(world: str, seed: int, mismatch_latency: Sequence[float] = (0.105, 0.135)) -> Any:
@@ -116,48 +127,13 @@ def scoring_points(throws: int, dense: int, every: int) -> list[int]:
     return sorted(set(points))
 
 
-def ceiling(cell: Any, S: np.ndarray, seed: int, repeats: int) -> np.ndarray:
-    """Best true success probability at each context ``S`` that a dense search finds.
-
-    Projectile worlds: the exact probability on a 21 x 25 x 21 action grid, then the best
-    action refined by a 5 x 5 x 5 grid around it. Rim world: the 16 best actions of that
-    search under the projectile model of the same geometry, each rolled out ``repeats`` times
-    with common random numbers, and the best kept (an estimate, like the rim ESR).
-    """
-    from sims.projectile import ProjectileCell, ProjectileConfig
-
-    space = cell.space
-    lo, hi = space.action.lower_array, space.action.upper_array
-    axes = [np.linspace(lo[i], hi[i], n) for i, n in enumerate((21, 25, 21))]
-    grid = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
-    step = (hi - lo) / np.array([20, 24, 20])
-    local = np.stack(np.meshgrid(*[np.linspace(-1, 1, 5)] * 3, indexing="ij"), -1).reshape(-1, 3)
-    proxy = cell
-    if getattr(cell, "name", "") != "projectile":
-        c = cell.config
-        proxy = ProjectileCell(
-            config=ProjectileConfig(
-                move=c.move,
-                bucket_near=c.bucket_near,
-                bucket_far=c.bucket_far,
-                rim_height=c.rim_height,
-            ),
-            space=space,
-        )
-    best = np.zeros(len(S))
-    for i, s in enumerate(S):
-        p = proxy.success_probability(np.full(len(grid), s), grid, nodes=33)
-        top = grid[np.argsort(-p)[:16]]
-        fine = np.clip(top[0] + local * step, lo, hi)
-        if proxy is cell:
-            best[i] = max(p.max(), cell.success_probability(np.full(len(fine), s), fine).max())
-            continue
-        cand = np.vstack(
-            [top, fine[np.argsort(-proxy.success_probability(np.full(len(fine), s), fine))[:4]]]
-        )
-        q = cell.success_probability(np.full(len(cand), s), cand, repeats=repeats, seed=seed)
-        best[i] = q.max()
-    return best
+def world_ceiling(
+    world: str, seed: int, n_eval: int, repeats: int, mismatch_latency: Sequence[float]
+) -> float:
+    """The ceiling of (``world``, ``seed``): the mean best success probability at its contexts."""
+    cell = make_world(world, seed, mismatch_latency)
+    S_eval = cell.space.context.sample(np.random.default_rng([seed, 7]), n_eval)[:, 0]
+    return float(np.mean(ceiling(cell, S_eval, seed, repeats)))
 
 
 def run_world(
@@ -263,13 +239,7 @@ def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
         out[key] = reach(curves)
         out[key + "_ci"] = bootstrap_ci(curves, reach)
     # The same, against what the world allows: 90% of the mean ceiling.
-    target = 0.9 * out["ceiling"]
-
-    def reach_ceiling(c: np.ndarray) -> float:
-        return first_reach(n_train, c.mean(axis=0), target)
-
-    out["to_90c"] = reach_ceiling(curves)
-    out["to_90c_ci"] = bootstrap_ci(curves, reach_ceiling)
+    out["to_90c"], out["to_90c_ci"] = reach_of_ceiling(n_train, curves, out["ceiling"])
     for n in (0, 5, 10, 15, 30, 100, 300):
         out[f"esr_{n}"] = esr_at(n_train, mean, n)
     last = float(mean[-1])
@@ -392,15 +362,39 @@ def main(argv: Sequence[str] | None = None) -> int:
     folder = output_dir(cfg.out, "physics")
     write_json(folder / "config.json", asdict(cfg))
     start = time.perf_counter()
+    workers = cfg.workers or None
+
+    def task_of(world: str, seed: int) -> dict[str, Any]:
+        return {
+            "world": world,
+            "seed": seed,
+            "n_eval": cfg.eval_contexts,
+            "repeats": cfg.rim_repeats,
+            "mismatch_latency": tuple(cfg.mismatch_latency),
+        }
+
+    if cfg.ceiling_only:
+        tasks_for(cfg)  # refuses an unknown world
+        seeds = range(cfg.first_seed, cfg.first_seed + cfg.seeds)
+        pairs = [(w, s) for w in cfg.worlds for s in seeds]
+        values = run_all(world_ceiling, [task_of(w, s) for w, s in pairs], workers=workers)
+        per_world: dict[str, list[tuple[int, float]]] = {}
+        for (w, s), v in zip(pairs, values, strict=True):
+            per_world.setdefault(w, []).append((s, v))
+        scored = f"{cfg.eval_contexts} scoring contexts per seed, rim: {cfg.rim_repeats} rollouts"
+        print(save_ceilings(folder, per_world, scored))
+        print(f"in {time.perf_counter() - start:.0f} s; results in {folder}")
+        return 0
     if cfg.from_runs:
         runs = []
         for path in cfg.from_runs:
             data = json.loads(Path(path).read_text())
             runs.extend(data if isinstance(data, list) else [data])
+        fill_ceilings(runs, world_ceiling, lambda r: task_of(r["world"], r["seed"]), workers)
     else:
         save = folder / "runs"
         save.mkdir(exist_ok=True)
-        runs = run_all(run_world, tasks_for(cfg, str(save)), workers=cfg.workers or None)
+        runs = run_all(run_world, tasks_for(cfg, str(save)), workers=workers)
     summary: dict[str, dict[str, Any]] = {}
     for world in dict.fromkeys(r["world"] for r in runs):
         for preset in dict.fromkeys(r["preset"] for r in runs):

@@ -11,13 +11,17 @@ Two protocols, every preset, the same seeds and the same contexts for every meth
   ESR of the greedy policy at the same fixed contexts is recorded after every refit too.
 
 Per method: throws until the mean ESR first reaches 90% and 99% (bootstrap 95% interval over
-seeds), ESR at 30/50/100/300 training throws, misses while learning (failed throws among the first
-100 and 300 stones thrown, whatever they were thrown for) and wall time. Figures: ESR learning
-curves with 95% bands and misses against stones thrown; one Markdown table.
+seeds) and 90% of the world's *ceiling* (the mean over the scoring contexts of the best true
+success probability a dense search finds: about the best any policy can do), ESR at 30/50/100/300
+training throws and the last ESR as a share of the ceiling, misses while learning (failed
+throws among the first 100 and 300 stones thrown, whatever they were thrown for) and wall time.
+Figures: ESR learning curves with 95% bands and misses against stones thrown; one Markdown
+table.
 
 Example::
 
     bothrow study sample-efficiency --seeds 10 --throws 300 --out runs
+    bothrow study sample-efficiency --ceiling-only --seeds 20   # the ceilings alone
 """
 
 from __future__ import annotations
@@ -36,10 +40,16 @@ import numpy as np
 from studies.common import (
     add_dataclass_arguments,
     bootstrap_ci,
+    ceiling,
+    fill_ceilings,
+    first_reach,
     make_cell,
+    mean_ceiling,
     output_dir,
     parse_preset,
+    reach_of_ceiling,
     run_all,
+    seed_ceilings,
     true_esr,
     write_json,
 )
@@ -66,12 +76,16 @@ class SampleEfficiencyConfig:
         batch: Paper protocol: throws per dataset and per ESR measurement.
         paper_throws: Sequential protocol: training throws of the paper preset, whose
             200-epoch refit after every throw costs ~1 s (0: the same as throws).
-        rim_repeats: Rim simulator: rollouts per (context, action) for the exact ESR.
+        rim_repeats: Rim simulator: rollouts per (context, action) for the ESR and the ceiling.
         workers: Parallel worker processes (default: all cores).
         scheduler: Dask scheduler address; runs go to that cluster instead of local processes.
         out: Folder that receives the study's results.
         figures: Also copy the figures and the table to this folder (e.g. docs/figures/...).
-        from_runs: Instead of running, summarise these run files (runs.json or runs/*.json).
+        from_runs: Instead of running, summarise these run files (runs.json or runs/*.json);
+            a run saved without a ceiling gets it computed from cell, eval_contexts and
+            rim_repeats.
+        ceiling_only: Only compute and print each seed's ceiling at its scoring contexts (no
+            controller runs).
     """
 
     cell: str = "projectile"
@@ -91,11 +105,18 @@ class SampleEfficiencyConfig:
     out: str = "runs"
     figures: str = ""
     from_runs: tuple[str, ...] = ()
+    ceiling_only: bool = False
 
 
 def eval_contexts(cell: Any, seed: int, n: int) -> np.ndarray:
     """The fixed scoring contexts of a seed (identical for every method)."""
     return cell.space.context.sample(np.random.default_rng([seed, 7]), n)[:, 0]
+
+
+def seed_ceiling(cell_name: str, seed: int, n_eval: int, repeats: int) -> float:
+    """The world's ceiling for ``seed``: the mean best success probability at its contexts."""
+    cell = make_cell(cell_name, seed=seed)
+    return float(np.mean(ceiling(cell, eval_contexts(cell, seed, n_eval), seed, repeats)))
 
 
 def run_sequential(
@@ -204,12 +225,6 @@ def run_paper(
     }
 
 
-def first_reach(n_train: np.ndarray, curve: np.ndarray, level: float) -> float:
-    """First number of training throws at which ``curve`` reaches ``level`` (nan if never)."""
-    hit = np.flatnonzero(curve >= level)
-    return float(n_train[hit[0]]) if hit.size else float("nan")
-
-
 def esr_at(n_train: np.ndarray, curve: np.ndarray, n: int) -> float:
     """The curve's value at the last evaluation with at most ``n`` training throws."""
     idx = np.flatnonzero(n_train <= n)
@@ -243,8 +258,13 @@ def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
 
         out[key] = reach(curves)
         out[key + "_ci"] = bootstrap_ci(curves, reach)
+    # Against what the world allows (nan, shown "-", when a run has no ceiling).
+    out["ceiling"] = mean_ceiling(runs)
+    out["to_90c"], out["to_90c_ci"] = reach_of_ceiling(n_train, curves, out["ceiling"])
     for n in (30, 50, 100, 300):
         out[f"esr_{n}"] = esr_at(n_train, mean, n)
+    out["esr_end"] = float(mean[-1])
+    out["of_ceiling"] = out["esr_end"] / out["ceiling"]
     for n in (100, 300):
         out[f"misses_{n}"] = float(misses[:, n - 1].mean()) if stones >= n else float("nan")
         if stones >= n:
@@ -276,17 +296,22 @@ def _esr(x: float) -> str:
 def table(summary: dict[str, dict[str, Any]]) -> str:
     """The study's Markdown table."""
     rows = [
-        "| protocol | preset | seeds | throws to 90% | throws to 99% | ESR@30 | ESR@50 | ESR@100 "
-        "| ESR@300 | misses /100 | misses /300 | wall s/run |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| protocol | preset | seeds | ceiling | throws to 90% | to 90% of ceiling | throws to 99% "
+        "| ESR@30 | ESR@50 | ESR@100 | ESR@300 | of ceiling | misses /100 | misses /300 "
+        "| wall s/run |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for key, s in summary.items():
         protocol, preset = key.split("/")
+        # Summaries written before ceilings existed have none: shown "-".
+        ceil = s.get("ceiling", np.nan)
+        to_90c = _fmt(s["to_90c"], s["to_90c_ci"]) if np.isfinite(ceil) else "-"
         rows.append(
-            f"| {protocol} | {preset} | {s['seeds']} | {_fmt(s['to_90'], s['to_90_ci'])} "
+            f"| {protocol} | {preset} | {s['seeds']} | {_esr(ceil)} "
+            f"| {_fmt(s['to_90'], s['to_90_ci'])} | {to_90c} "
             f"| {_fmt(s['to_99'], s['to_99_ci'])} | {_esr(s['esr_30'])} | {_esr(s['esr_50'])} "
-            f"| {_esr(s['esr_100'])} "
-            f"| {_esr(s['esr_300'])} | {_fmt(s['misses_100'], s.get('misses_100_ci'), 1, '-')} "
+            f"| {_esr(s['esr_100'])} | {_esr(s['esr_300'])} | {_esr(s.get('of_ceiling', np.nan))} "
+            f"| {_fmt(s['misses_100'], s.get('misses_100_ci'), 1, '-')} "
             f"| {_fmt(s['misses_300'], s.get('misses_300_ci'), 1, '-')} | {s['seconds_mean']:.0f} |"
         )
     return "\n".join(rows) + "\n"
@@ -305,13 +330,17 @@ def plot(summary: dict[str, dict[str, Any]], folder: Path, cell: str) -> list[Pa
         1, len(protocols), figsize=(5.2 * len(protocols), 3.8), dpi=110, squeeze=False
     )
     for ax, protocol in zip(axes[0], protocols, strict=True):
+        ceil = np.nan
         for key, s in summary.items():
             if not key.startswith(protocol + "/"):
                 continue
             (line,) = ax.plot(s["n_train"], s["mean"], lw=1.4, label=key.split("/")[1])
             ax.fill_between(s["n_train"], *s["band"], color=line.get_color(), alpha=0.15)
+            ceil = s.get("ceiling", np.nan)
         for level in (0.9, 0.99):
             ax.axhline(level, color="grey", lw=0.7, ls="--")
+        if np.isfinite(ceil):
+            ax.axhline(ceil, color="black", lw=0.9, ls="--", label=f"ceiling {ceil:.3f}")
         ax.set_xlabel("training throws")
         # The rim world has no closed form: its ESR is estimated from rollouts (--rim-repeats).
         scored = "exact" if cell == "projectile" else "simulated"
@@ -342,8 +371,13 @@ def plot(summary: dict[str, dict[str, Any]], folder: Path, cell: str) -> list[Pa
     return paths
 
 
-def tasks_for(cfg: SampleEfficiencyConfig, save: str = "") -> list[dict[str, Any]]:
-    """One task per (protocol, preset, seed); each run is also saved to folder ``save``."""
+def tasks_for(
+    cfg: SampleEfficiencyConfig, save: str = "", ceilings: dict[int, float] | None = None
+) -> list[dict[str, Any]]:
+    """One task per (protocol, preset, seed); each run is also saved to folder ``save``.
+
+    ``ceilings`` (seed -> ceiling) go into the runs as they are saved.
+    """
     tasks: list[dict[str, Any]] = []
     for protocol in cfg.protocols:
         if protocol not in ("sequential", "paper"):
@@ -365,6 +399,7 @@ def tasks_for(cfg: SampleEfficiencyConfig, save: str = "") -> list[dict[str, Any
                         "n_eval": cfg.eval_contexts,
                         "repeats": cfg.rim_repeats,
                         "save": save,
+                        "ceiling": (ceilings or {}).get(seed),
                     }
                 )
     return tasks
@@ -380,16 +415,20 @@ def run_task(
     n_eval: int,
     repeats: int,
     save: str = "",
+    ceiling: float | None = None,
 ) -> dict[str, Any]:
     """Dispatch one task to its protocol (a picklable top-level function).
 
     With ``save``, the run is also written to ``save/PROTOCOL-PRESET-SEED.json`` as soon as it
     ends, so an interrupted study keeps its finished runs (``--from-runs`` reads them back).
+    ``ceiling``, the seed's ceiling, is stored in the run as given.
     """
     if protocol == "sequential":
         run = run_sequential(preset, cell_name, seed, throws, every, n_eval, repeats)
     else:
         run = run_paper(preset, cell_name, seed, throws, every, n_eval, repeats)
+    if ceiling is not None:
+        run["ceiling"] = ceiling
     if save:
         write_json(Path(save) / f"{protocol}-{preset}-{seed}.json", run)
     return run
@@ -406,19 +445,43 @@ def main(argv: Sequence[str] | None = None) -> int:
     folder = output_dir(cfg.out, "sample-efficiency", cfg.cell)
     write_json(folder / "config.json", asdict(cfg))
     start = time.perf_counter()
-    if cfg.from_runs:
+    workers, scheduler = cfg.workers or None, cfg.scheduler or None
+
+    def task_of(seed: int) -> dict[str, Any]:
+        return {
+            "cell_name": cfg.cell,
+            "seed": seed,
+            "n_eval": cfg.eval_contexts,
+            "repeats": cfg.rim_repeats,
+        }
+
+    if cfg.from_runs and not cfg.ceiling_only:
         runs = []
         for path in cfg.from_runs:
             data = json.loads(Path(path).read_text())
             runs.extend(data if isinstance(data, list) else [data])
+        fill_ceilings(runs, seed_ceiling, lambda r: task_of(r["seed"]), workers, scheduler)
     else:
+        tasks_for(cfg)  # refuses a bad protocol or preset before any work
+        seeds = range(cfg.first_seed, cfg.first_seed + cfg.seeds)
+        ceilings, text = seed_ceilings(
+            seed_ceiling,
+            {s: task_of(s) for s in seeds},
+            cfg.cell,
+            folder,
+            f"{cfg.eval_contexts} scoring contexts per seed",
+            cfg.rim_repeats,
+            workers,
+            scheduler,
+        )
+        if cfg.ceiling_only:
+            print(text)
+            print(f"in {time.perf_counter() - start:.0f} s; results in {folder}")
+            return 0
         save = folder / "runs"
         save.mkdir(exist_ok=True)
         runs = run_all(
-            run_task,
-            tasks_for(cfg, str(save)),
-            workers=cfg.workers or None,
-            scheduler=cfg.scheduler or None,
+            run_task, tasks_for(cfg, str(save), ceilings), workers=workers, scheduler=scheduler
         )
     write_json(folder / "runs.json", runs)
     summary: dict[str, dict[str, Any]] = {}

@@ -5,7 +5,6 @@ from __future__ import annotations
 import logging
 import time
 import warnings
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -17,25 +16,13 @@ from bothrow.acquisition.base import Acquisition
 from bothrow.acquisition.greedy import Greedy
 from bothrow.errors import FitWarning, InvalidInput
 from bothrow.models.base import SuccessModel
+from bothrow.presets import get_preset, parse_spec
 from bothrow.space import Space, paper_space
 from bothrow.types import Outcome
 
-__all__ = ["Controller", "PRESETS", "register_preset"]
+__all__ = ["Controller"]
 
 log = logging.getLogger(__name__)
-
-#: Preset builders by name: ``builder(space, seed, refit_every, **kwargs) -> Controller``.
-PRESETS: dict[str, Callable[..., Controller]] = {}
-
-
-def register_preset(name: str) -> Callable[[Callable[..., Controller]], Callable[..., Controller]]:
-    """Register a controller preset under ``name`` (a decorator)."""
-
-    def deco(builder: Callable[..., Controller]) -> Callable[..., Controller]:
-        PRESETS[name] = builder
-        return builder
-
-    return deco
 
 
 class Controller:
@@ -119,26 +106,37 @@ class Controller:
         refit_every: int = 1,
         **kwargs: Any,
     ) -> Controller:
-        """Build a named preset: ``"paper"`` (MLP + epsilon-greedy), and the GP presets.
+        """Build a registered preset: ``"paper"`` (MLP + epsilon-greedy), the GP presets, ...
 
         Args:
-            name: Preset name; :data:`PRESETS` lists them.
+            name: A preset spec ``NAME[:KEY=VALUE,...]``; :data:`bothrow.presets.PRESETS`
+                lists the names, :func:`bothrow.presets.parse_spec` reads the options.
             seed: Seed or generator.
             space: Spaces (the paper preset by default).
             refit_every: Refit schedule (see :class:`Controller`).
-            **kwargs: Preset-specific options (e.g. ``epsilon`` for ``"paper"``).
+            **kwargs: Preset options (e.g. ``epsilon`` for ``"paper"``), over the spec's.
 
         Raises:
-            InvalidInput: For an unknown preset name.
+            InvalidInput: For an unknown preset name or an option the preset does not take.
+
+        Example:
+            >>> Controller.preset("gp-ucb:kappa=2", seed=0).acquisition
+            UpperConfidenceBound(kappa=2.0)
         """
-        from bothrow.presets import parse_spec  # (importing it registers the built-in presets)
-
         name, options = parse_spec(name)
-        kwargs = {**options, **kwargs}
-
-        if name not in PRESETS:
-            raise InvalidInput(f"unknown preset {name!r}; known: {', '.join(sorted(PRESETS))}")
-        return PRESETS[name](space or paper_space(), seed, refit_every, **kwargs)
+        preset = get_preset(name)
+        space = space or paper_space()
+        parts = preset.build(space, seed, {**options, **kwargs})
+        return cls(
+            space,
+            parts.model,
+            parts.policy,
+            refit_every=refit_every,
+            seed=seed,
+            greedy=parts.greedy,
+            name=preset.name,
+            **parts.controller_options,
+        )
 
     # -- data ---------------------------------------------------------------------------------
 

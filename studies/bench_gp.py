@@ -91,6 +91,7 @@ def bench_physics_fits(sizes: Sequence[int]) -> None:
 def bench_decisions(repeats: int, n: int = 300) -> None:
     """p50/p99 of act and best for every GP preset and for the paper's preset."""
     from bothrow import Controller
+    from bothrow.presets import PRESETS
     from bothrow.space import paper_space
 
     space = paper_space()
@@ -98,8 +99,7 @@ def bench_decisions(repeats: int, n: int = 300) -> None:
     rng = np.random.default_rng(2)
     contexts = rng.uniform(-0.2, 0.2, repeats)
     rows = []
-    names = ("paper", "gp-greedy", "gp-ucb", "gp-ts", "gp-ei", "gp-bald", "gp")
-    for name in (*names, "gp-phys", "gp-phys-sides"):
+    for name in PRESETS:
         ctrl = Controller.preset(name, seed=0, space=space, refit_every=0)
         ctrl.install(ctrl.model.fitted(X, y, seed=0))
         it = iter(np.tile(contexts, 2))

@@ -37,6 +37,7 @@ from typing import Any
 
 import numpy as np
 
+from bothrow.presets import PRESETS as REGISTERED
 from studies.common import (
     add_dataclass_arguments,
     bootstrap_ci,
@@ -54,7 +55,8 @@ from studies.common import (
     write_json,
 )
 
-PRESETS = ("paper", "gp-greedy", "gp-ucb", "gp-ts", "gp-ei", "gp-bald", "gp")
+#: Every registered preset but the physics-informed ones (the physics study compares those).
+PRESETS = tuple(name for name, preset in REGISTERED.items() if preset.model != "physics")
 
 
 @dataclass

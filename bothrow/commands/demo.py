@@ -27,6 +27,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from bothrow.commands.learn import default_preset, preset_help
+
 __all__ = ["register"]
 
 log = logging.getLogger(__name__)
@@ -42,7 +44,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--out", default="bothrow-demo", help="output folder (default ./bothrow-demo)")
     p.add_argument("--throws", type=int, default=150, help="throws to learn from (default 150)")
-    p.add_argument("--preset", default=None, help="controller preset (default gp-ucb)")
+    p.add_argument("--preset", default=None, help=preset_help(f"default {default_preset()}"))
     p.add_argument("--cell", default="sim:rim", help="the world (default sim:rim)")
     p.add_argument("--seed", type=int, default=0, help="seed of everything")
     p.add_argument(
@@ -143,7 +145,6 @@ def _plot_learning(path: Path, recs: list[Any], checkpoints: list[dict[str, Any]
 def _run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from bothrow.commands.learn import default_preset
     from bothrow.controller import Controller
     from bothrow.errors import InvalidInput
     from bothrow.loop import Paced, interrupt_after_throw, run

@@ -24,7 +24,7 @@ import sys
 import time
 from typing import Any
 
-__all__ = ["DEFAULT_PRESET", "default_preset", "register"]
+__all__ = ["DEFAULT_PRESET", "default_preset", "preset_help", "register"]
 
 log = logging.getLogger(__name__)
 
@@ -34,10 +34,16 @@ DEFAULT_PRESET = "gp-ucb"
 
 def default_preset() -> str:
     """:data:`DEFAULT_PRESET` when it is registered, else ``"paper"``."""
-    import bothrow.presets  # noqa: F401  (registers the built-in presets)
-    from bothrow.controller import PRESETS
+    from bothrow.presets import PRESETS
 
     return DEFAULT_PRESET if DEFAULT_PRESET in PRESETS else "paper"
+
+
+def preset_help(default: str) -> str:
+    """Help text of a ``--preset`` option: the registered presets and the default."""
+    from bothrow.presets import PRESETS
+
+    return f"controller preset NAME[:KEY=VALUE,...], one of {', '.join(PRESETS)} ({default})"
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -53,7 +59,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--camera", default=None, help="camera source for a real or emulated cell")
     p.add_argument("--conveyor", default=None, help="conveyor feed spec for a real cell")
     p.add_argument("--detector", default=None, help="camera calibration file for a real cell")
-    p.add_argument("--preset", default=None, help="controller preset (default gp-ucb, or paper)")
+    p.add_argument("--preset", default=None, help=preset_help(f"default {default_preset()}"))
     p.add_argument("--store", default="throws.db", help="throw log (SQLite file)")
     p.add_argument("--throws", type=int, default=None, help="length of the run (default: forever)")
     p.add_argument("--resume", action="store_true", help="continue the store's latest run")

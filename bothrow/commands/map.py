@@ -19,6 +19,8 @@ import inspect
 import logging
 from typing import Any
 
+from bothrow.commands.learn import default_preset, preset_help
+
 __all__ = ["register", "truth_of"]
 
 log = logging.getLogger(__name__)
@@ -42,7 +44,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     src.add_argument("--throws", type=int, default=None, help="throws of a fresh run")
     src.add_argument(
-        "--preset", default=None, help="controller preset (default: the run's, or gp-ucb)"
+        "--preset", default=None, help=preset_help(f"default: the run's, or {default_preset()}")
     )
     src.add_argument("--seed", type=int, default=0, help="seed of the fresh run and the maps")
     src.add_argument("--refit-every", type=int, default=10, help="refit schedule of a fresh run")
@@ -142,7 +144,6 @@ def _run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from bothrow import maps
-    from bothrow.commands.learn import default_preset
     from bothrow.errors import InvalidInput
 
     if args.store:

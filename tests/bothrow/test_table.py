@@ -13,9 +13,9 @@ import pytest
 import torch
 from botorch.generation.gen import gen_candidates_scipy
 
-import bothrow.presets  # noqa: F401  (registers the built-in presets)
 from bothrow.acquisition import EpsilonGreedy, ProbabilityOfSuccess
-from bothrow.controller import PRESETS, Controller
+from bothrow.controller import Controller
+from bothrow.presets import PRESETS
 from bothrow.table import build_table, tabulated_acquisitions
 from sims import ProjectileCell
 

@@ -85,7 +85,9 @@ def test_preset_specs_pass_options_and_paper_presets_pick_the_paper_rows():
     name, options = parse_preset("gp-ucb:kappa=0.5,kernel=rbf")
     ctrl = Controller.preset(name, seed=0, **options)
     assert ctrl.acquisition.kappa == 0.5 and ctrl.model.kernel == "rbf"
-    with pytest.raises(TypeError, match="kappa_typo"):
+    from bothrow.errors import InvalidInput
+
+    with pytest.raises(InvalidInput, match="unknown option.*kappa_typo"):
         se.run_sequential("gp-ucb:kappa_typo=1", "projectile", 1, 2, 1, 2, 1)
 
 

@@ -238,6 +238,36 @@ class ThrowTrace:
     palm_offset: float
 
 
+@dataclass
+class _Flight:
+    """The state of one throw between the release and the end (see :meth:`RimCell.run`)."""
+
+    body: pymunk.Body
+    grip: pymunk.Body
+    dt: float
+    t_rel: float
+    palm_offset: float
+    release: tuple[float, float, float, float]
+    radius: float
+    gx: list[float]
+    gh: list[float]
+    n_grip: int
+    every: int
+    px: float
+    ph: float
+    steps: int = 0
+    still: int = 0
+    at_rest: bool = False
+    entered: bool = False
+    rim_plane_x: float | None = None
+    rim: int = 0
+    was_in: bool = False
+    rec_t: list[float] = field(default_factory=list)
+    rec_p: list[tuple[float, float]] = field(default_factory=list)
+    rec_a: list[float] = field(default_factory=list)
+    rec_g: list[tuple[float, float]] = field(default_factory=list)
+
+
 class _Contacts:
     """Counts contacts that begin on a rounded wall top (the rim), and on the palm."""
 
@@ -549,6 +579,10 @@ class RimCell:
     ) -> tuple[Outcome, ThrowTrace | None]:
         """Simulate one throw with a given draw (no validation; :meth:`throw` validates).
 
+        Three phases: the release (:meth:`_release`: the stone leaves the palm), the flight
+        until the outcome is decided (:meth:`_fly`), and, when asked, the settling until the
+        stone rests (:meth:`_settle`).
+
         Args:
             context: Lateral position of the stone on the belt, m.
             action: ``(t, y, z)``: open command time (s), displacements (m).
@@ -562,12 +596,70 @@ class RimCell:
         Returns:
             ``(outcome, trace)``; ``trace`` is ``None`` unless ``record``.
         """
-        c = self.config
-        move = c.move
         t, y, z = (float(v) for v in action)
         s = float(context)
+        f = self._release(s, t, y, z, draw, record, record_every)
+        decided = self._fly(f)
+        if decided is not None and not f.at_rest and (follow or (decided and settle)):
+            self._settle(f)
+        if f.every:
+            _record(f.rec_t, f.rec_p, f.rec_a, f.rec_g, f.t_rel + f.steps * f.dt, f.body, f.grip)
+        c = self.config
+        x, h = f.body.position
+        if decided is None:
+            decided = c.bucket_near < x < c.bucket_far and h < c.rim_height
+            f.rim, f.was_in = self._rim.count, f.entered
+            logger.debug("throw reached the %.1f s time limit at x=%.3f h=%.3f", c.time_limit, x, h)
+        self._clear()
+
+        if decided:
+            reason = "rim-in" if f.rim else "direct"
+        elif f.rim:
+            reason = "rim-out"
+        elif f.was_in:
+            reason = "bounced-out"
+        else:
+            reason = "short" if x < 0.5 * (c.bucket_near + c.bucket_far) else "long"
+        rested = f.at_rest or (decided and (settle or follow))
+        details = {
+            "rim_contacts": f.rim,
+            "palm_contacts": self._rim.palm,
+            "rest_x": float(x) if rested else None,
+            "rest_h": float(h) if rested else None,
+            "rest_angle": float(f.body.angle) if rested else None,
+            "stone_vertices": [list(v) for v in draw.vertices],
+            "delay": draw.delay,
+            "rim_plane_x": f.rim_plane_x,
+            "entered": f.was_in,
+            "release": f.release,
+            "friction": draw.friction,
+            "restitution": draw.restitution,
+            "mass": f.body.mass,
+            "sim_time": f.steps * f.dt,
+            "steps": f.steps,
+        }
+        outcome = Outcome(1 if decided else 0, reason, details)
+        trace = None
+        if record:
+            trace = self._trace(
+                s, y, z, f.t_rel, f.palm_offset, draw, f.rec_t, f.rec_p, f.rec_a, f.rec_g
+            )
+        return outcome, trace
+
+    def _release(
+        self,
+        s: float,
+        t: float,
+        y: float,
+        z: float,
+        draw: ThrowDraw,
+        record: bool,
+        record_every: float,
+    ) -> _Flight:
+        """Put the stone in the world as it leaves the palm, and plan the gripper's path."""
+        c = self.config
+        move = c.move
         dt = c.dt
-        g = c.gravity
         t_rel = t + draw.delay
         x0, h0, vx0, vh0 = (float(v) for v in move.release(s, y, z, t, draw.delay))
         vx0 += draw.velocity_error[0]
@@ -575,14 +667,12 @@ class RimCell:
 
         verts = draw.vertices
         body, stone = self._stone(draw)
-        mass = body.mass
         body.position = (x0, h0)
         body.angle = draw.angle
         # Half-step velocity (leapfrog start): pymunk's symplectic Euler then follows the
         # parabola exactly at every step.
-        body.velocity = (vx0, vh0 - 0.5 * g * dt)
+        body.velocity = (vx0, vh0 - 0.5 * c.gravity * dt)
         body.angular_velocity = draw.spin
-        radius = max(math.hypot(px, py) for px, py in verts)
         ca, sa = math.cos(draw.angle), math.sin(draw.angle)
         top = max(px * sa + py * ca for px, py in verts)
         palm_offset = top + c.palm_gap
@@ -592,139 +682,119 @@ class RimCell:
         n_grip = max(0, int(math.ceil((t_end - t_rel) / dt))) + 1
         taus = t_rel + dt * np.arange(n_grip + 1)
         gx, gh, _, _ = move.state(np.array(s), np.array(y), np.array(z), taus)
-        gx = gx.tolist()
-        gh = (gh + palm_offset).tolist()
-        world = self._world
         grip = self._gripper
-        grip.position = (gx[0], gh[0])
+        f = _Flight(
+            body=body,
+            grip=grip,
+            dt=dt,
+            t_rel=t_rel,
+            palm_offset=palm_offset,
+            release=(x0, h0, vx0, vh0),
+            radius=max(math.hypot(px, py) for px, py in verts),
+            gx=gx.tolist(),
+            gh=(gh + palm_offset).tolist(),
+            n_grip=n_grip,
+            every=max(1, int(round(record_every / dt))) if record else 0,
+            px=x0,
+            ph=h0,
+        )
+        grip.position = (f.gx[0], f.gh[0])
         grip.velocity = (0.0, 0.0)
         self._clear()
-        world.add(body, stone)
+        self._world.add(body, stone)
         if c.gripper_contact:
-            world.add(grip, self._palm)
+            self._world.add(grip, self._palm)
         self._live = [body, stone, *((grip, self._palm) if c.gripper_contact else ())]
         self._rim.count = 0
         self._rim.palm = 0
+        return f
 
-        near_in, far_in = c.bucket_near, c.bucket_far
+    def _advance(self, f: _Flight) -> tuple[float, float, float, float, bool]:
+        """Step the world to the next check (``substeps`` steps), the gripper on its path.
+
+        Returns ``(x, h, vx, v2, inside)`` of the stone at the check (``v2``: squared speed)
+        and updates the flight's rim crossing, whether it entered the bucket, and whether it
+        is at rest.
+        """
+        c = self.config
+        body, grip, dt, gx, gh, n_grip = f.body, f.grip, f.dt, f.gx, f.gh, f.n_grip
+        for _ in range(c.substeps):
+            steps = f.steps
+            if steps + 1 < n_grip:
+                grip.position = (gx[steps], gh[steps])
+                grip.velocity = (
+                    (gx[steps + 1] - gx[steps]) / dt,
+                    (gh[steps + 1] - gh[steps]) / dt,
+                )
+            elif steps + 1 == n_grip:
+                grip.position = (gx[-1], gh[-1])
+                grip.velocity = (0.0, 0.0)
+            if f.every and steps % f.every == 0:
+                _record(f.rec_t, f.rec_p, f.rec_a, f.rec_g, f.t_rel + steps * dt, body, grip)
+            self._world.step(dt)
+            f.steps = steps + 1
+        x, h = body.position
+        vx, vh = body.velocity
+        rim_h = c.rim_height
+        if f.rim_plane_x is None and h < rim_h <= f.ph:
+            f.rim_plane_x = f.px + (x - f.px) * (f.ph - rim_h) / (f.ph - h)
+        f.px, f.ph = x, h
+        inside = c.bucket_near < x < c.bucket_far and h < rim_h
+        f.entered = f.entered or inside
+        v2 = vx * vx + vh * vh
+        if v2 < c.rest_speed**2 and abs(body.angular_velocity) < c.rest_spin:
+            f.still += 1
+            f.at_rest = f.still >= int(math.ceil(c.rest_time / (dt * c.substeps)))
+        else:
+            f.still = 0
+        return x, h, vx, v2, inside
+
+    def _fly(self, f: _Flight) -> bool | None:
+        """Simulate until the outcome is decided: in (True), out (False), or None at the limit.
+
+        The decision is the energy bound below the rim (in between the inner walls, out beyond
+        the outer ones), a stone below the guards' top on the belt or flying away beyond the
+        far wall or behind the belt (out), or a stone at rest (by where it rests).
+        """
+        c = self.config
         near_out = c.bucket_near - c.wall_thickness
         far_out = c.bucket_far + c.wall_thickness
         belt_back = -c.belt_half_width - c.guard_thickness
         belt_edge = c.belt_half_width
-        guard_h = c.guard_height
-        rim_h = c.rim_height
-        bound = rim_h - c.energy_margin
-        inertia = body.moment
-        max_steps = int(math.ceil(c.time_limit / dt))
-        still_checks = int(math.ceil(c.rest_time / (dt * c.substeps)))
-        rest_v2 = c.rest_speed**2
-
-        every = max(1, int(round(record_every / dt))) if record else 0
-        rec_t: list[float] = []
-        rec_p: list[tuple[float, float]] = []
-        rec_a: list[float] = []
-        rec_g: list[tuple[float, float]] = []
-
-        steps = 0
-        still = 0
-        entered = False
-        decided: bool | None = None
-        rim = 0
-        was_in = False
-        rim_plane_x: float | None = None
-        px, ph = x0, h0
-        at_rest = False
-        while steps < max_steps:
-            for _ in range(c.substeps):
-                if steps + 1 < n_grip:
-                    grip.position = (gx[steps], gh[steps])
-                    grip.velocity = (
-                        (gx[steps + 1] - gx[steps]) / dt,
-                        (gh[steps + 1] - gh[steps]) / dt,
-                    )
-                elif steps + 1 == n_grip:
-                    grip.position = (gx[-1], gh[-1])
-                    grip.velocity = (0.0, 0.0)
-                if every and steps % every == 0:
-                    _record(rec_t, rec_p, rec_a, rec_g, t_rel + steps * dt, body, grip)
-                world.step(dt)
-                steps += 1
-            x, h = body.position
-            vx, vh = body.velocity
-            if rim_plane_x is None and h < rim_h <= ph:
-                rim_plane_x = px + (x - px) * (ph - rim_h) / (ph - h)
-            px, ph = x, h
-            inside = near_in < x < far_in and h < rim_h
-            entered = entered or inside
-            w = body.angular_velocity
-            v2 = vx * vx + vh * vh
-            if v2 < rest_v2 and abs(w) < c.rest_spin:
-                still += 1
-                if still >= still_checks:
-                    at_rest = True
-                    if decided is None:
-                        decided, rim, was_in = inside, self._rim.count, entered
-                    break
-            else:
-                still = 0
-            if decided is not None:
-                continue
+        bound = c.rim_height - c.energy_margin
+        mass, inertia, g = f.body.mass, f.body.moment, c.gravity
+        max_steps = int(math.ceil(c.time_limit / c.dt))
+        while f.steps < max_steps:
+            x, h, vx, v2, inside = self._advance(f)
             verdict: bool | None = None
-            reach = h + (0.5 * mass * v2 + 0.5 * inertia * w * w) / (mass * g)
-            if reach < bound and h < rim_h:
-                if inside:
-                    verdict = True
-                elif x < near_out or x > far_out:
+            if f.at_rest:
+                verdict = inside
+            else:
+                w = f.body.angular_velocity
+                reach = h + (0.5 * mass * v2 + 0.5 * inertia * w * w) / (mass * g)
+                if reach < bound and h < c.rim_height:
+                    if inside:
+                        verdict = True
+                    elif x < near_out or x > far_out:
+                        verdict = False
+                if verdict is None and (
+                    (reach < c.guard_height and -belt_edge < x < belt_edge)
+                    or (x - f.radius > far_out and vx >= 0.0)
+                    or (x + f.radius < belt_back and vx <= 0.0)
+                ):
                     verdict = False
-            if verdict is None and (
-                (reach < guard_h and -belt_edge < x < belt_edge)
-                or (x - radius > far_out and vx >= 0.0)
-                or (x + radius < belt_back and vx <= 0.0)
-            ):
-                verdict = False
             if verdict is not None:
-                decided, rim, was_in = verdict, self._rim.count, entered
-                if not (follow or (verdict and settle)):
-                    break
-        if every:
-            _record(rec_t, rec_p, rec_a, rec_g, t_rel + steps * dt, body, grip)
-        x, h = body.position
-        if decided is None:
-            decided, rim, was_in = near_in < x < far_in and h < rim_h, self._rim.count, entered
-            logger.debug("throw reached the %.1f s time limit at x=%.3f h=%.3f", c.time_limit, x, h)
-        self._clear()
+                f.rim, f.was_in = self._rim.count, f.entered
+                return verdict
+        return None
 
-        if decided:
-            reason = "rim-in" if rim else "direct"
-        elif rim:
-            reason = "rim-out"
-        elif was_in:
-            reason = "bounced-out"
-        else:
-            reason = "short" if x < 0.5 * (near_in + far_in) else "long"
-        rested = at_rest or (decided and (settle or follow))
-        details = {
-            "rim_contacts": rim,
-            "palm_contacts": self._rim.palm,
-            "rest_x": float(x) if rested else None,
-            "rest_h": float(h) if rested else None,
-            "rest_angle": float(body.angle) if rested else None,
-            "stone_vertices": [list(v) for v in verts],
-            "delay": draw.delay,
-            "rim_plane_x": rim_plane_x,
-            "entered": was_in,
-            "release": (x0, h0, vx0, vh0),
-            "friction": draw.friction,
-            "restitution": draw.restitution,
-            "mass": mass,
-            "sim_time": steps * dt,
-            "steps": steps,
-        }
-        outcome = Outcome(1 if decided else 0, reason, details)
-        trace = None
-        if record:
-            trace = self._trace(s, y, z, t_rel, palm_offset, draw, rec_t, rec_p, rec_a, rec_g)
-        return outcome, trace
+    def _settle(self, f: _Flight) -> None:
+        """Simulate a decided stone on until it rests or the time limit, for its rest pose."""
+        max_steps = int(math.ceil(self.config.time_limit / self.config.dt))
+        while f.steps < max_steps:
+            self._advance(f)
+            if f.at_rest:
+                return
 
     def _trace(
         self,

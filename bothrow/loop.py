@@ -49,6 +49,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from bothrow import _defaults
 from bothrow._threads import one_thread
 from bothrow.errors import FitWarning, InvalidInput
 from bothrow.models.base import SuccessModel
@@ -73,7 +74,7 @@ log = logging.getLogger(__name__)
 #: log. On ``sim:projectile`` with ``gp-ucb`` (100 throws, docs/online.md) 8 learnt as well as
 #: refitting after every throw (``--refit sync``) in a fraction of its wall time, while a real
 #: cell (a throw a second, refits well under a second) stays far below it and never waits.
-DEFAULT_MAX_STALENESS = 8
+DEFAULT_MAX_STALENESS = _defaults.MAX_STALENESS
 
 #: A synchronous refit tabulates its model only when the schedule lets the model make at least
 #: this many decisions (``refit_every >= TABLE_MIN_DECISIONS``): a 101-context table of

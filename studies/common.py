@@ -12,7 +12,6 @@ import json
 import os
 import shlex
 import sys
-import time
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
 from dataclasses import asdict, fields, is_dataclass
@@ -100,32 +99,25 @@ def run_all(
     """Run ``fn(**task)`` for every task in parallel; results come back in task order.
 
     ``workers=1`` without a scheduler runs in this process (handy for debugging and tests).
+    ``progress`` draws a progress bar on standard error when it is a terminal.
     """
-    start = time.perf_counter()
+    from bothrow.progress import ProgressBar, wants_bar
+
+    bar = ProgressBar(len(tasks), "runs", unit="runs", enabled=wants_bar(quiet=not progress))
     if workers == 1 and not scheduler:
         out = []
-        for i, task in enumerate(tasks):
-            out.append(fn(**task))
-            _progress(progress, i + 1, len(tasks), start)
+        with bar:
+            for task in tasks:
+                out.append(fn(**task))
+                bar.advance()
         return out
     results: list[Any] = [None] * len(tasks)
-    with make_executor(workers, scheduler) as pool:
+    with make_executor(workers, scheduler) as pool, bar:
         futures = {pool.submit(fn, **task): i for i, task in enumerate(tasks)}
-        for done, fut in enumerate(as_completed(futures), start=1):
+        for fut in as_completed(futures):
             results[futures[fut]] = fut.result()
-            _progress(progress, done, len(tasks), start)
+            bar.advance()
     return results
-
-
-def _progress(on: bool, done: int, total: int, start: float) -> None:
-    if not on:
-        return
-    width = 30
-    filled = int(width * done / total)
-    elapsed = time.perf_counter() - start
-    bar = "#" * filled + "-" * (width - filled)
-    end = "\n" if done == total else "\r"
-    print(f"  [{bar}] {done}/{total} runs, {elapsed:.0f} s", end=end, file=sys.stderr, flush=True)
 
 
 def bootstrap_ci(
@@ -179,10 +171,17 @@ def add_dataclass_arguments(parser: Any, config_type: type, skip: Iterable[str] 
             continue
         default = f.default
         flag = "--" + f.name.replace("_", "-")
-        help_text = f"{docs.get(f.name, '')} (default: {default})"
+        text = docs.get(f.name, "")
+        if isinstance(default, (tuple, list)):
+            shown = " ".join(str(v) for v in default)
+        else:
+            shown = str(default) if default not in (None, "") else "none"
+        help_text = text if "default" in text else f"{text} (default: {shown})"
         if isinstance(default, bool):
+            help_text = text
             if default:
                 flag = "--no-" + f.name.replace("_", "-")
+                help_text = f"{text} (on unless --no-{f.name.replace('_', '-')} is given)"
             parser.add_argument(
                 flag,
                 action="store_false" if default else "store_true",

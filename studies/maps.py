@@ -67,6 +67,7 @@ def run_study(cfg: MapsConfig) -> dict[str, Any]:
     from bothrow.cell.registry import open_cell
     from bothrow.commands.map import truth_of
     from bothrow.loop import run
+    from bothrow.progress import ProgressBar
     from bothrow.store import Store
 
     checkpoints = sorted(int(n) for n in cfg.throws)
@@ -83,15 +84,27 @@ def run_study(cfg: MapsConfig) -> dict[str, Any]:
         cfg.preset, seed=cfg.seed, space=cell.space, refit_every=cfg.refit_every
     )
     summary: dict[str, Any] = {"config": asdict(cfg), "checkpoints": []}
-    with Store(":memory:", space=ctrl.space) as store:
+    bar = ProgressBar(checkpoints[-1], f"maps study, {cfg.preset} on {cfg.cell}", unit="throws")
+    with Store(":memory:", space=ctrl.space) as store, bar:
         run_id = store.start_run({"cell": f"sim:{cfg.cell}", "preset": cfg.preset})
         done = 0
         for n in checkpoints:
             start = time.perf_counter()
-            run(cell, ctrl, store, n - done, run_id=run_id, background=False, table=False)
+            bar.update(status=f"learning to {n} throws")
+            run(
+                cell,
+                ctrl,
+                store,
+                n - done,
+                run_id=run_id,
+                background=False,
+                table=False,
+                progress=lambda stats, rec, done=done: bar.update(done + stats.throws),
+            )
             done = n
             ctrl.refit()  # the map shows the model of all n throws
             learn_s = time.perf_counter() - start
+            bar.update(status=f"mapping after {n} throws")
             start = time.perf_counter()
             meta = {"cell": f"sim:{cfg.cell}", "preset": cfg.preset, "seed": cfg.seed, "throws": n}
             m = maps.uncertainty_map(

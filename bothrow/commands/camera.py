@@ -40,18 +40,25 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     cal.add_argument("--source", required=True, help="device index, video file or stream URL")
     cal.add_argument("--out", required=True, help="settings file to write (JSON)")
-    cal.add_argument("--roi", type=_roi, default=None, help="bucket region X,Y,W,H in pixels")
+    cal.add_argument(
+        "--roi",
+        type=_roi,
+        default=None,
+        help="bucket region X,Y,W,H in pixels (default: the whole frame)",
+    )
     cal.add_argument(
         "--short-zone",
         type=_roi,
         default=None,
-        help="region X,Y,W,H in front of the bucket where a short throw lands (needs --roi)",
+        help="region X,Y,W,H in front of the bucket where a short throw lands (needs --roi; "
+        "default none)",
     )
     cal.add_argument(
         "--long-zone",
         type=_roi,
         default=None,
-        help="region X,Y,W,H beyond the bucket where a long throw lands (needs --roi)",
+        help="region X,Y,W,H beyond the bucket where a long throw lands (needs --roi; "
+        "default none)",
     )
     cal.add_argument("--frames", type=int, default=12, help="frames to measure (>= 6)")
     cal.add_argument(
@@ -60,7 +67,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     cal.add_argument(
         "--margin", type=_margin, default=3.0, help="threshold / noise level, in (0, 100]"
     )
-    cal.add_argument("--snapshot", default=None, help="also save the first frame (PNG)")
+    cal.add_argument(
+        "--snapshot", default=None, help="also save the first frame (PNG; default none)"
+    )
     cal.set_defaults(func=_calibrate)
     snap = verbs.add_parser("snapshot", help="save one frame (to choose the ROI)")
     snap.add_argument("--source", required=True, help="device index, video file or stream URL")

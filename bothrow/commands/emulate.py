@@ -9,6 +9,8 @@ __all__ = ["register"]
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``emulate`` subcommand."""
+    from bothrow.cell import rapid
+
     p = sub.add_parser(
         "emulate",
         help="emulate the real cell (robot protocol, bucket camera, conveyor feed)",
@@ -36,13 +38,15 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--idle-timeout",
         type=float,
         default=None,
-        help="seconds of client silence before the robot drops it (the module's IDLE_TIMEOUT)",
+        help="seconds of client silence before the robot drops it (default "
+        f"{rapid.IDLE_TIMEOUT:g}, the module's IDLE_TIMEOUT)",
     )
     p.add_argument(
         "--throw-timeout",
         type=float,
         default=None,
-        help="seconds a throw may take before FAIL timeout (the module's THROW_TIMEOUT)",
+        help="seconds a throw may take before FAIL timeout (default "
+        f"{rapid.THROW_TIMEOUT:g}, the module's THROW_TIMEOUT)",
     )
     p.add_argument("--noise", type=float, default=2.0, help="camera noise, grey levels")
     p.add_argument("--drift", type=float, default=0.03, help="lighting drift amplitude (gain)")
@@ -59,7 +63,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=[],
         metavar="NAME[:VALUE]",
         help="inject a fault: drop[:P], delay_ack[:SECONDS], garbage[:P], nak[:P], "
-        "overrun[:P], cell_data, freeze, stall (repeatable)",
+        "overrun[:P], cell_data, freeze, stall (repeatable; default none)",
     )
     p.set_defaults(func=_run)
 

@@ -24,7 +24,7 @@ import sys
 import time
 from typing import Any
 
-__all__ = ["DEFAULT_PRESET", "default_preset", "preset_help", "register"]
+__all__ = ["DEFAULT_PRESET", "default_preset", "register", "remove_new_store", "status"]
 
 log = logging.getLogger(__name__)
 
@@ -39,27 +39,32 @@ def default_preset() -> str:
     return DEFAULT_PRESET if DEFAULT_PRESET in PRESETS else "paper"
 
 
-def preset_help(default: str) -> str:
-    """Help text of a ``--preset`` option: the registered presets and the default."""
-    from bothrow.presets import PRESETS
-
-    return f"controller preset NAME[:KEY=VALUE,...], one of {', '.join(PRESETS)} ({default})"
-
-
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``learn`` subcommand."""
+    from bothrow._defaults import MAX_STALENESS
+    from bothrow.commands._common import add_preset_argument
+
     p = sub.add_parser(
         "learn",
         help="learn online on a cell, logging every throw",
-        description=__doc__.split("\n\n")[0] if __doc__ else None,
+        description="Run the online learning loop on a cell, logging every throw; "
+        "--resume continues the store's latest run after a stop.",
     )
     p.add_argument(
-        "--cell", default=None, help="sim:projectile (default), sim:rim, emulator:HOST:PORT, ..."
+        "--cell",
+        default=None,
+        help="sim:projectile (default), sim:rim, emulator:HOST:PORT, abb:HOST:PORT, ...",
     )
-    p.add_argument("--camera", default=None, help="camera source for a real or emulated cell")
-    p.add_argument("--conveyor", default=None, help="conveyor feed spec for a real cell")
-    p.add_argument("--detector", default=None, help="camera calibration file for a real cell")
-    p.add_argument("--preset", default=None, help=preset_help(f"default {default_preset()}"))
+    p.add_argument(
+        "--camera", default=None, help="camera source for a real or emulated cell (default none)"
+    )
+    p.add_argument(
+        "--conveyor", default=None, help="conveyor feed spec for a real cell (default none)"
+    )
+    p.add_argument(
+        "--detector", default=None, help="camera calibration file for a real cell (default none)"
+    )
+    add_preset_argument(p, f"{DEFAULT_PRESET}; a resumed run keeps its own")
     p.add_argument("--store", default="throws.db", help="throw log (SQLite file)")
     p.add_argument("--throws", type=int, default=None, help="length of the run (default: forever)")
     p.add_argument("--resume", action="store_true", help="continue the store's latest run")
@@ -78,8 +83,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="K",
         help=(
             "a decision uses a model at most K known outcomes behind the log; at the bound the "
-            f"loop waits for the refit in flight (default {_default_staleness()}; 'none': "
-            "never wait)"
+            f"loop waits for the refit in flight (default {MAX_STALENESS}; 'none': never wait)"
         ),
     )
     p.add_argument("--no-table", action="store_true", help="never tabulate decisions")
@@ -90,21 +94,29 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--pace", type=float, default=0.0, help="seconds between objects (0: as fast as possible)"
     )
     p.add_argument(
-        "--warm-start", type=int, default=None, metavar="RUN", help="first learn from stored RUN"
+        "--warm-start",
+        type=int,
+        default=None,
+        metavar="RUN",
+        help="first learn from stored RUN (default none)",
     )
     p.add_argument(
         "--print-throws",
         action="store_true",
         help="print 'throw RUN SEQ OUTCOME' on stdout once each throw is committed",
     )
-    p.add_argument("--quiet", action="store_true", help="no progress display")
-    p.set_defaults(func=_run)
+    p.add_argument(
+        "--quiet",
+        action="store_true",
+        help="no progress display (a progress bar on a terminal, else a status line every 2 s)",
+    )
+    p.set_defaults(func=_run, torch=True)
 
 
 def _default_staleness() -> int:
-    from bothrow.loop import DEFAULT_MAX_STALENESS
+    from bothrow._defaults import MAX_STALENESS
 
-    return DEFAULT_MAX_STALENESS
+    return MAX_STALENESS
 
 
 def _staleness(text: str) -> int | None:
@@ -164,26 +176,56 @@ def _config(args: argparse.Namespace, preset: str) -> dict[str, Any]:
     }
 
 
+def status(stats: Any) -> str:
+    """The short status right of a progress bar: success rate, misses, refits, backlog."""
+    import math
+
+    rate = stats.running_success_rate
+    bound = "" if stats.max_staleness is None else f"/{stats.max_staleness}"
+    return (
+        f"success {'-' if math.isnan(rate) else f'{100 * rate:.0f}%'} (last {stats.window}), "
+        f"misses {stats.misses}, refits {stats.refits}, backlog {stats.backlog}{bound}"
+    )
+
+
 class _Progress:
+    """Called after each committed throw: ``--print-throws``, then the bar or a status line."""
+
     def __init__(self, total: int | None, print_throws: bool, quiet: bool) -> None:
+        from bothrow.progress import ProgressBar, wants_bar
+
         self.total = total
         self.print_throws = print_throws
-        self.quiet = quiet
+        self.bar = ProgressBar(total, "learning", unit="throws", enabled=wants_bar(quiet))
+        self.lines = not quiet and not self.bar.enabled
         self._last = 0.0
 
     def __call__(self, stats: Any, rec: Any) -> None:
         if self.print_throws:
             print(f"throw {rec.run_id} {rec.seq} {rec.result.name}", flush=True)
+        if self.bar.enabled:
+            self.bar.update(stats.last_seq, description=f"run {stats.run_id}", status=status(stats))
+            return
         now = time.monotonic()
-        if not self.quiet and (now - self._last >= 2.0 or stats.last_seq == self.total):
+        if self.lines and (now - self._last >= 2.0 or stats.last_seq == self.total):
             self._last = now
             print(stats.line(self.total), file=sys.stderr, flush=True)
             print(stats.split_line(), file=sys.stderr, flush=True)
 
 
+def remove_new_store(path: str) -> None:
+    """Remove a throw log this command created and left without a run (it failed first)."""
+    from pathlib import Path
+
+    for suffix in ("", "-wal", "-shm"):
+        Path(path + suffix).unlink(missing_ok=True)
+
+
 def _run(args: argparse.Namespace) -> int:
     import threading
+    from pathlib import Path
 
+    from bothrow.commands._common import existing_store
     from bothrow.controller import Controller
     from bothrow.errors import InvalidInput, StoreError
     from bothrow.loop import Paced, interrupt_after_throw, run
@@ -193,7 +235,7 @@ def _run(args: argparse.Namespace) -> int:
     if args.throws is not None and args.throws < 0:
         raise InvalidInput(f"--throws {args.throws} must be >= 0")
     if args.resume:
-        store = Store(args.store)
+        store = existing_store(args.store)
         try:
             info = store.run(None)
         except StoreError as exc:
@@ -223,7 +265,10 @@ def _run(args: argparse.Namespace) -> int:
     total = config.get("throws")
     seed = int(config.get("seed") or 0)
     if total is not None and first - 1 >= int(total):
-        print(f"run {run_id} already holds {total} throws: nothing to do", file=sys.stderr)
+        if run_id is None:
+            print("--throws 0 asks for no throws: nothing to do", file=sys.stderr)
+        else:
+            print(f"run {run_id} already holds {total} throws: nothing to do", file=sys.stderr)
         if store is not None:
             store.close()
         return 0
@@ -239,21 +284,25 @@ def _run(args: argparse.Namespace) -> int:
         if store is not None:
             store.close()
         raise
+    created = False
     try:
         cell_space = getattr(cell, "space", None) or paper_space()
-        if store is None:
-            store = Store(args.store, space=cell_space)
-        elif store.space is not None and store.space.describe() != cell_space.describe():
-            raise StoreError(
-                f"cell {config['cell']!r} works in another space than run {run_id}: "
-                f"{cell_space.describe()} != {store.space.describe()}"
-            )
+        if store is not None and store.space is not None:
+            if store.space.describe() != cell_space.describe():
+                raise StoreError(
+                    f"cell {config['cell']!r} works in another space than run {run_id}: "
+                    f"{cell_space.describe()} != {store.space.describe()}"
+                )
+        # Built before a new throw log is created: a bad preset option leaves no file behind.
         ctrl = Controller.preset(
             config["preset"],
             seed=_derived_seed(seed, run_id or 0, first, 1),
             space=cell_space,
             refit_every=int(config.get("refit_every", 1)),
         )
+        if store is None:
+            created = not Path(args.store).exists()
+            store = Store(args.store, space=cell_space)
         warm = config.get("warm_start")
         if warm is not None:
             store.warm_start(ctrl, int(warm), refit=False)
@@ -269,6 +318,7 @@ def _run(args: argparse.Namespace) -> int:
             )
         else:
             run_id = store.start_run(config, ctrl.space)
+            created = False
             store.lease_run(run_id)
             print(
                 f"run {run_id}: {config['preset']} on {config['cell']}, store {args.store}",
@@ -279,7 +329,8 @@ def _run(args: argparse.Namespace) -> int:
         if config.get("pace"):
             cell = Paced(cell, float(config["pace"]))
         stop = threading.Event()
-        with interrupt_after_throw(stop):
+        progress = _Progress(total, args.print_throws, args.quiet)
+        with interrupt_after_throw(stop), progress.bar:
             stats = run(
                 cell,
                 ctrl,
@@ -292,7 +343,7 @@ def _run(args: argparse.Namespace) -> int:
                 seed=_derived_seed(seed, run_id, first, 3),
                 max_staleness=config.get("max_staleness", _default_staleness()),
                 stop=stop,
-                progress=_Progress(total, args.print_throws, args.quiet),
+                progress=progress,
             )
         print(stats.line(total) + f" [{stats.stopped}]", file=sys.stderr, flush=True)
         print(stats.split_line(), file=sys.stderr, flush=True)
@@ -303,3 +354,5 @@ def _run(args: argparse.Namespace) -> int:
             close()
         if store is not None:
             store.close()
+            if created:
+                remove_new_store(args.store)

@@ -19,8 +19,6 @@ import inspect
 import logging
 from typing import Any
 
-from bothrow.commands.learn import default_preset, preset_help
-
 __all__ = ["register", "truth_of"]
 
 log = logging.getLogger(__name__)
@@ -28,13 +26,21 @@ log = logging.getLogger(__name__)
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``map`` subcommand."""
+    from bothrow.commands._common import add_preset_argument
+    from bothrow.commands.learn import DEFAULT_PRESET
+
     p = sub.add_parser(
         "map",
         help="uncertainty maps of a controller along the conveyor width",
-        description=__doc__.split("\n\n")[0] if __doc__ else None,
+        description="Uncertainty maps of a controller along the conveyor width: of a stored "
+        "run (--store) or of a fresh run made in memory (--cell, --throws).",
     )
     src = p.add_argument_group("what to map")
-    src.add_argument("--store", default=None, help="throw log (SQLite) holding the run to map")
+    src.add_argument(
+        "--store",
+        default=None,
+        help="throw log (SQLite) holding the run to map (default none: a fresh run on --cell)",
+    )
     src.add_argument("--run", type=int, default=None, help="run id in --store (default: latest)")
     src.add_argument(
         "--cell",
@@ -42,10 +48,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="cell for a fresh run, and the truth for a simulator (sim:projectile, sim:rim); "
         "with --store, the run's own cell by default",
     )
-    src.add_argument("--throws", type=int, default=None, help="throws of a fresh run")
     src.add_argument(
-        "--preset", default=None, help=preset_help(f"default: the run's, or {default_preset()}")
+        "--throws", type=int, default=None, help="throws of a fresh run (default none)"
     )
+    add_preset_argument(src, f"the stored run's own, or {DEFAULT_PRESET}")
     src.add_argument("--seed", type=int, default=0, help="seed of the fresh run and the maps")
     src.add_argument("--refit-every", type=int, default=10, help="refit schedule of a fresh run")
     out = p.add_argument_group("the maps")
@@ -68,7 +74,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="truth on the heat maps too: auto = only for an exact truth (a Monte Carlo truth "
         "there costs heat-contexts x heat-actions x 3 x truth-repeats simulated throws)",
     )
-    p.set_defaults(func=_run, _parser=p)
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_run, _parser=p, torch=True)
 
 
 def truth_of(cell: Any, repeats: int = 64, seed: int = 0) -> tuple[Any, float, bool] | None:
@@ -102,9 +109,11 @@ def truth_of(cell: Any, repeats: int = 64, seed: int = 0) -> tuple[Any, float, b
 
 def _fresh(args: argparse.Namespace, preset: str) -> tuple[Any, Any, dict[str, Any]]:
     from bothrow.cell.registry import open_cell
+    from bothrow.commands.learn import status
     from bothrow.controller import Controller
     from bothrow.errors import InvalidInput
     from bothrow.loop import run
+    from bothrow.progress import ProgressBar, wants_bar
     from bothrow.store import Store
 
     if args.throws is None or args.throws < 1:
@@ -112,9 +121,19 @@ def _fresh(args: argparse.Namespace, preset: str) -> tuple[Any, Any, dict[str, A
     cell = open_cell(args.cell, seed=args.seed)
     space = getattr(cell, "space", None)
     ctrl = Controller.preset(preset, seed=args.seed, space=space, refit_every=args.refit_every)
-    with Store(":memory:", space=ctrl.space) as store:
+    bar = ProgressBar(args.throws, "learning", unit="throws", enabled=wants_bar(args.quiet))
+    with Store(":memory:", space=ctrl.space) as store, bar:
         config = {"cell": args.cell, "preset": preset, "seed": args.seed}
-        run(cell, ctrl, store, args.throws, config=config, background=False, table=False)
+        run(
+            cell,
+            ctrl,
+            store,
+            args.throws,
+            config=config,
+            background=False,
+            table=False,
+            progress=lambda stats, rec: bar.update(stats.throws, status=status(stats)),
+        )
     if ctrl.n_observations:
         ctrl.refit()  # the map shows the model of all the run's throws
     meta = {"cell": args.cell, "preset": preset, "seed": args.seed, "throws": args.throws}
@@ -123,12 +142,13 @@ def _fresh(args: argparse.Namespace, preset: str) -> tuple[Any, Any, dict[str, A
 
 def _stored(args: argparse.Namespace) -> tuple[Any, Any, dict[str, Any]]:
     from bothrow.cell.registry import open_cell
+    from bothrow.commands._common import existing_store
+    from bothrow.commands.learn import default_preset
     from bothrow.controller import Controller
-    from bothrow.store import Store
 
-    with Store(args.store) as store:
+    with existing_store(args.store) as store:
         info = store.run(args.run)
-        preset = args.preset or info.config.get("preset") or "gp-ucb"
+        preset = args.preset or info.config.get("preset") or default_preset()
         seed = int(info.config.get("seed", args.seed) or 0)
         ctrl = Controller.preset(preset, seed=seed, space=info.space, refit_every=0)
         store.warm_start(ctrl, info.id)
@@ -144,7 +164,9 @@ def _run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from bothrow import maps
-    from bothrow.errors import InvalidInput
+    from bothrow.commands.learn import default_preset
+    from bothrow.errors import InvalidInput, StoreError
+    from bothrow.progress import ProgressBar, wants_bar
 
     if args.store:
         cell, ctrl, meta = _stored(args)
@@ -164,34 +186,49 @@ def _run(args: argparse.Namespace) -> int:
             truth, tol, exact = found
     heat_truth = args.heat_truth == "on" or (args.heat_truth == "auto" and exact)
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    m = maps.uncertainty_map(
-        ctrl,
-        n_contexts=args.contexts,
-        level=args.level,
-        truth=truth,
-        truth_tolerance=tol,
-        n_action=args.heat_actions,
-        n_heat_contexts=args.heat_contexts,
-        heat_truth=heat_truth,
-        seed=args.seed,
-        meta=meta,
-    )
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise StoreError(f"cannot create the output folder {str(out)!r}: {exc}") from exc
     near = getattr(getattr(cell, "config", None), "bucket_near", None)
-    dist = None
-    if near is not None and ctrl.space.context.dim == 1:
-        dist = maps.distance_map(
-            ctrl, float(near), extend=args.extend, level=args.level, truth=truth, base=m
+    with_distance = near is not None and ctrl.space.context.dim == 1
+    steps = 4 + 2 * with_distance
+    with ProgressBar(
+        steps, f"map of {ctrl.name}", unit="steps", enabled=wants_bar(args.quiet)
+    ) as bar:
+        bar.update(status=f"greedy actions and bands at {args.contexts} contexts, heat maps")
+        m = maps.uncertainty_map(
+            ctrl,
+            n_contexts=args.contexts,
+            level=args.level,
+            truth=truth,
+            truth_tolerance=tol,
+            n_action=args.heat_actions,
+            n_heat_contexts=args.heat_contexts,
+            heat_truth=heat_truth,
+            seed=args.seed,
+            meta=meta,
         )
-    paths = maps.save_map(m, out, dist)
-    maps.plot_map(m, out / "map.png")
-    if m.heat:
-        maps.plot_heat(m, out / "heat.png")
-    if dist is not None:
-        maps.plot_distance(dist, out / "distance.png")
+        dist = None
+        if near is not None and with_distance:
+            bar.advance(status="P(success) against the distance from the bucket")
+            dist = maps.distance_map(
+                ctrl, float(near), extend=args.extend, level=args.level, truth=truth, base=m
+            )
+        bar.advance(status="writing the CSV and JSON files")
+        paths = maps.save_map(m, out, dist)
+        bar.advance(status="drawing map.png")
+        maps.plot_map(m, out / "map.png")
+        bar.advance(status="drawing heat.png")
+        if m.heat:
+            maps.plot_heat(m, out / "heat.png")
+        if dist is not None:
+            bar.advance(status="drawing distance.png")
+            maps.plot_distance(dist, out / "distance.png")
+        bar.advance(status="done")
     summary = m.summary()
     line = (
-        f"{m.model}, {m.n_observations} throws: mean P(success) at the greedy action "
+        f"{m.controller}, {m.n_observations} throws: mean P(success) at the greedy action "
         f"{summary['mean_probability']:.3f}"
     )
     if "calibration" in summary:

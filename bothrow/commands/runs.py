@@ -36,9 +36,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="print the figures as JSON")
 
     p.add_argument(
-        "--export", nargs=2, metavar=("RUN", "FILE"), help="write run RUN's throws to FILE (CSV)"
+        "--export",
+        nargs=2,
+        metavar=("RUN", "FILE"),
+        help="write run RUN's throws to FILE (CSV); by default the runs are listed",
     )
-    p.add_argument("--import", dest="import_", metavar="FILE", help="import FILE as a new run")
+    p.add_argument(
+        "--import",
+        dest="import_",
+        metavar="FILE",
+        help="import FILE (CSV) as a new run, creating the throw log if needed "
+        "(default: no import)",
+    )
     p.set_defaults(func=_run)
 
 
@@ -132,14 +141,11 @@ def _time_cells(r: dict[str, Any]) -> list[str]:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from pathlib import Path
+    if args.import_:
+        return _import(args)
+    from bothrow.commands._common import existing_store
 
-    from bothrow.errors import StoreError
-    from bothrow.store import Store
-
-    if not args.import_ and not Path(args.store).exists():
-        raise StoreError(f"no throw log at {args.store!r}")
-    with Store(args.store) as store:
+    with existing_store(args.store) as store:
         if args.export:
             run, path = args.export
             if not run.isdigit():
@@ -148,15 +154,6 @@ def _run(args: argparse.Namespace) -> int:
                 raise InvalidInput(f"--export RUN must be a run id, got {run!r}")
             n = store.export_csv(int(run), path)
             print(f"wrote {n} throws of run {run} to {path}", file=sys.stderr)
-            return 0
-        if args.import_:
-            if store.space is None:
-                from bothrow.space import paper_space
-
-                store.close()
-                store = Store(args.store, space=paper_space())
-            run_id = store.import_csv(args.import_)
-            print(f"imported {args.import_} as run {run_id}", file=sys.stderr)
             return 0
         rows = [run_figures(store, info, args.last) for info in store.runs()]
     if args.json:
@@ -194,4 +191,31 @@ def _run(args: argparse.Namespace) -> int:
     widths = [max(len(row[i]) for row in table) for i in range(len(head))]
     for row in table:
         print("  ".join(c.ljust(w) for c, w in zip(row, widths, strict=True)).rstrip())
+    return 0
+
+
+def _import(args: argparse.Namespace) -> int:
+    """Import a CSV as a new run; a throw log this creates is removed again if the import fails."""
+    from pathlib import Path
+
+    from bothrow.commands.learn import remove_new_store
+    from bothrow.store import Store
+
+    created = not Path(args.store).exists()
+    try:
+        store = Store(args.store)
+        try:
+            if store.space is None:
+                from bothrow.space import paper_space
+
+                store.close()
+                store = Store(args.store, space=paper_space())
+            run_id = store.import_csv(args.import_)
+        finally:
+            store.close()
+    except BaseException:
+        if created:
+            remove_new_store(args.store)
+        raise
+    print(f"imported {args.import_} as run {run_id}", file=sys.stderr)
     return 0

@@ -17,8 +17,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "study",
         help="run a study (figures and tables)",
-        description="Run a study; the remaining arguments go to the study (try NAME --help).",
-        add_help=False,
+        description="Run a study; the arguments after NAME go to the study "
+        "(bothrow study NAME --help lists them).",
     )
     p.add_argument("name", nargs="?", help="study name: " + ", ".join(sorted(_studies())))
     p.add_argument("args", nargs=argparse.REMAINDER, help="the study's own arguments")
@@ -27,12 +27,16 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _run(args: argparse.Namespace) -> int:
     studies = _studies()
-    if not args.name or args.name in ("-h", "--help"):
+    if not args.name:
         args._parser.print_help()
-        return 0 if args.name else 2
+        return 2
     if args.name not in studies:
         from bothrow.errors import InvalidInput
 
         raise InvalidInput(f"unknown study {args.name!r}; known: {', '.join(sorted(studies))}")
+    if not {"-h", "--help"} & set(args.args):
+        from bothrow.cli import _single_thread_torch
+
+        _single_thread_torch()
     main = studies[args.name].load()  # type: ignore[attr-defined]
     return int(main(args.args) or 0)

@@ -56,6 +56,7 @@ def test_learn_errors_are_clear(tmp_path, capsys):
     assert _learn(foreign, "--throws", "3") == 1
     assert "not a bothrow throw log" in capsys.readouterr().err
     assert foreign.read_text() == "not a database\n" * 10
+    Store(tmp_path / "empty.db").close()
     assert _learn(tmp_path / "empty.db", "--resume") == 1
     assert "nothing to resume" in capsys.readouterr().err
     assert main(["learn", "--cell", "sim:nowhere", "--store", str(tmp_path / "x.db")]) == 1
@@ -194,3 +195,44 @@ def test_camera_calibrate_refuses_a_bad_margin_before_opening_the_camera(tmp_pat
     assert exit_.value.code == 2
     assert f"--margin {margin!r} must be a number in (0, 100]" in capsys.readouterr().err
     assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["learn", "--resume", "--store", "{db}"],
+        ["runs", "--store", "{db}"],
+        ["runs", "--store", "{db}", "--export", "1", "{tmp}/out.csv"],
+        ["map", "--store", "{db}", "--out", "{tmp}/maps"],
+    ],
+    ids=["learn-resume", "runs", "runs-export", "map"],
+)
+def test_a_mistyped_store_is_reported_missing_and_not_created(tmp_path, capsys, args):
+    db = tmp_path / "typo.db"
+    assert main([a.format(db=db, tmp=tmp_path) for a in args]) == 1
+    err = capsys.readouterr().err
+    assert f"bothrow: error: no throw log at {str(db)!r}: the file does not exist" in err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_learn_with_no_throws_to_make_says_so_and_creates_nothing(tmp_path, capsys):
+    assert _learn(tmp_path / "t.db", "--throws", "0") == 0
+    err = capsys.readouterr().err
+    assert "--throws 0 asks for no throws: nothing to do" in err and "None" not in err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_bad_preset_option_leaves_no_throw_log(tmp_path, capsys):
+    db = tmp_path / "t.db"
+    args = ["learn", "--cell", "sim:projectile", "--store", str(db), "--throws", "2"]
+    assert main([*args, "--preset", "gp-phys:bogus=1", "--quiet"]) == 1
+    assert "unknown option(s) for preset 'gp-phys': bogus" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_failed_import_into_a_new_store_leaves_no_throw_log(tmp_path, capsys):
+    (tmp_path / "bad.csv").write_text("seq,nonsense\n1,2\n")
+    db = tmp_path / "new.db"
+    assert main(["runs", "--store", str(db), "--import", str(tmp_path / "bad.csv")]) == 1
+    assert capsys.readouterr().err.startswith("bothrow: error: ")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.csv"]

@@ -22,6 +22,7 @@ HELPS = [
     ["camera", "snapshot"],
 ]
 
+
 HEAVY = ("torch", "botorch", "gpytorch", "matplotlib", "cv2", "scipy", "numpy", "rich")
 
 

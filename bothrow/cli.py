@@ -47,14 +47,22 @@ class _Parser(argparse.ArgumentParser):
         super().__init__(*args, **kwargs)
 
 
+class _Version(argparse._VersionAction):
+    """``--version``, read from the package metadata only when asked (that import is slow)."""
+
+    def __call__(self, parser: argparse.ArgumentParser, *args: Any, **kwargs: Any) -> None:
+        from bothrow import __version__
+
+        self.version = f"bothrow {__version__}"
+        super().__call__(parser, *args, **kwargs)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every subcommand registered."""
-    from bothrow import __version__
-
     parser = _Parser(
         prog="bothrow", description="Learn to throw objects into buckets beside a conveyor."
     )
-    parser.add_argument("--version", action="version", version=f"bothrow {__version__}")
+    parser.add_argument("--version", action=_Version, help="show the version and exit")
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more logging")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for name in COMMANDS:

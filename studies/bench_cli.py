@@ -2,7 +2,8 @@
 
 Part 1 runs ``bothrow --help`` and ``bothrow learn --help`` (and every other subcommand's
 ``--help`` with ``--all``) in fresh interpreters, ``--repeats`` times each, and prints the median,
-the fastest and the slowest wall time, beside a bare ``python -c pass`` for the interpreter's own
+the fastest and the slowest wall time and the median CPU time (user + system: on a loaded machine
+the wall time also waits for a core), beside a bare ``python -c pass`` for the interpreter's own
 start. The target is under 0.5 s: ``--help`` imports neither torch nor numpy.
 
 Part 2 (``--decisions N``) runs the learning loop twice on the projectile simulator with the
@@ -19,6 +20,8 @@ Example::
 from __future__ import annotations
 
 import argparse
+import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -30,21 +33,29 @@ HELPS = [[], ["learn"]]
 ALL = [["demo"], ["runs"], ["study"], ["map"], ["emulate"], ["camera", "calibrate"]]
 
 
-def wall_times(cmd: list[str], repeats: int) -> list[float]:
-    """Wall times of ``repeats`` fresh runs of ``cmd``, s (output discarded; must exit 0)."""
-    out = []
+def wall_times(cmd: list[str], repeats: int) -> tuple[list[float], list[float]]:
+    """Wall and CPU (user + system) times of ``repeats`` fresh runs of ``cmd``, s.
+
+    The output is discarded; each run must exit 0. On a loaded machine the wall time waits for
+    a core and the CPU time does not, so both are given.
+    """
+    wall, cpu = [], []
     for _ in range(repeats):
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
         start = time.perf_counter()
         subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        out.append(time.perf_counter() - start)
-    return out
+        wall.append(time.perf_counter() - start)
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpu.append(after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime)
+    return wall, cpu
 
 
-def _row(name: str, times: list[float]) -> str:
-    ms = [1e3 * t for t in times]
+def _row(name: str, times: tuple[list[float], list[float]]) -> str:
+    wall, cpu = ([1e3 * t for t in ts] for ts in times)
     return (
-        f"{name:<34} median {statistics.median(ms):7.1f} ms   "
-        f"min {min(ms):7.1f}   max {max(ms):7.1f}   (n={len(ms)})"
+        f"{name:<26} wall median {statistics.median(wall):7.1f} ms "
+        f"(min {min(wall):6.1f}, max {max(wall):6.1f}), "
+        f"CPU median {statistics.median(cpu):6.1f} ms   (n={len(wall)})"
     )
 
 
@@ -99,7 +110,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="also time N decisions with and without the progress bar (default 0: skip)",
     )
     args = p.parse_args(argv)
-    print(f"python {sys.version.split()[0]}, {args.repeats} fresh processes each")
+    load = ", ".join(f"{v:.1f}" for v in os.getloadavg())
+    print(
+        f"python {sys.version.split()[0]}, {os.cpu_count()} cores, load average {load}; "
+        f"{args.repeats} fresh processes each"
+    )
     print(_row("python -c pass", wall_times([sys.executable, "-c", "pass"], args.repeats)))
     for sub in HELPS + (ALL if args.all else []):
         cmd = [sys.executable, "-m", "bothrow.cli", *sub, "--help"]

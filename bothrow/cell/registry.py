@@ -10,7 +10,6 @@ so a third party can add a world without touching bothrow.
 
 from __future__ import annotations
 
-from importlib.metadata import entry_points
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +20,8 @@ __all__ = ["available_sims", "load_sim", "open_cell"]
 
 def available_sims() -> list[str]:
     """Names of the registered simulators."""
+    from importlib.metadata import entry_points  # slow to import: only when cells are looked up
+
     return sorted(ep.name for ep in entry_points(group="bothrow.cells"))
 
 
@@ -30,6 +31,8 @@ def load_sim(name: str) -> Any:
     Raises:
         InvalidInput: If no simulator has that name.
     """
+    from importlib.metadata import entry_points
+
     for ep in entry_points(group="bothrow.cells"):
         if ep.name == name:
             return ep.load()

@@ -3,13 +3,23 @@
 from __future__ import annotations
 
 import argparse
-from importlib.metadata import entry_points
+from typing import Any
 
 __all__ = ["register"]
 
 
 def _studies() -> dict[str, object]:
+    from importlib.metadata import entry_points  # slow to import: only when studies are listed
+
     return {ep.name: ep for ep in entry_points(group="bothrow.studies")}
+
+
+class _Help(argparse._HelpAction):
+    """``--help`` that lists the registered studies (looked up only when help is asked for)."""
+
+    def __call__(self, parser: argparse.ArgumentParser, *args: Any, **kwargs: Any) -> None:
+        parser.epilog = "studies: " + ", ".join(sorted(_studies()))
+        super().__call__(parser, *args, **kwargs)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -19,8 +29,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="run a study (figures and tables)",
         description="Run a study; the arguments after NAME go to the study "
         "(bothrow study NAME --help lists them).",
+        add_help=False,
     )
-    p.add_argument("name", nargs="?", help="study name: " + ", ".join(sorted(_studies())))
+    p.add_argument("-h", "--help", action=_Help, help="show this help message and exit")
+    p.add_argument("name", nargs="?", help="study name (listed below)")
     p.add_argument("args", nargs=argparse.REMAINDER, help="the study's own arguments")
     p.set_defaults(func=_run, _parser=p)
 
@@ -28,6 +40,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _run(args: argparse.Namespace) -> int:
     studies = _studies()
     if not args.name:
+        args._parser.epilog = "studies: " + ", ".join(sorted(studies))
         args._parser.print_help()
         return 2
     if args.name not in studies:

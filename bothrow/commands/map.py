@@ -240,5 +240,12 @@ def _run(args: argparse.Namespace) -> int:
                 f"({cal['coverage_tol']:.2f} within {cal['tolerance']:.2f})"
             )
     print(line)
+    widest = summary.get("widest_band")
+    if widest is not None:
+        print(
+            f"widest {maps.band_name(m.level)} band at {m.context_name} = "
+            f"{widest['context']:.3f} {m.context_unit} (width {widest['width']:.2f}): "
+            "throws there would teach the controller most"
+        )
     print(f"wrote {', '.join(sorted(p.name for p in paths.values()))} and PNGs to {out}")
     return 0

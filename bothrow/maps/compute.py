@@ -206,6 +206,37 @@ class UncertaintyMap:
         return self.contexts[:, self.context_axis]
 
     @property
+    def band_width(self) -> np.ndarray | None:
+        """Width of the credible band of ``P(success)``, shape ``m`` (None without one)."""
+        if self.lower is None or self.upper is None:
+            return None
+        return self.upper - self.lower
+
+    def teaches_most(self, share: float = 0.1) -> np.ndarray | None:
+        """Where throws would teach the controller most: the widest band along the belt.
+
+        The band of ``P(success)`` at the greedy action is where the controller is least sure
+        of the throw it would make; an outcome there narrows it most. The operator's reading of
+        the latent posterior standard deviation, in the probability's own units.
+
+        Args:
+            share: Fraction of the grid marked: the points whose band is at least as wide as
+                the ``1 - share`` quantile of the band widths.
+
+        Returns:
+            A boolean mask over the grid, shape ``m`` (None without a band).
+
+        Raises:
+            InvalidInput: For a ``share`` outside (0, 1].
+        """
+        if not 0.0 < share <= 1.0:
+            raise InvalidInput(f"share={share!r} must be in (0, 1]")
+        width = self.band_width
+        if width is None:
+            return None
+        return width >= np.quantile(width, 1.0 - share)
+
+    @property
     def context_columns(self) -> list[str]:
         """Column names of the context points (the mapped one by its name)."""
         d_s = self.contexts.shape[1]
@@ -263,8 +294,11 @@ class UncertaintyMap:
             "max_latent_std": float(np.max(self.latent_std)),
             "meta": self.meta,
         }
-        if self.has_uncertainty and self.lower is not None and self.upper is not None:
-            out["mean_band_width"] = float(np.mean(self.upper - self.lower))
+        width = self.band_width
+        if self.has_uncertainty and width is not None:
+            out["mean_band_width"] = float(np.mean(width))
+            i = int(np.argmax(width))
+            out["widest_band"] = {"context": float(self.s[i]), "width": float(width[i])}
         if self.true_probability is not None:
             out["mean_true_probability"] = float(np.mean(self.true_probability))
             out["calibration"] = self.calibration()
@@ -524,6 +558,7 @@ class DistanceMap:
         bucket_near: Position of the bucket's near wall, m.
         model: The model's name.
         n_observations: Training set size.
+        controller: The controller's name (a preset's, such as ``gp-ucb``).
     """
 
     distance: np.ndarray
@@ -538,6 +573,7 @@ class DistanceMap:
     bucket_near: float
     model: str
     n_observations: int
+    controller: str = ""
 
 
 def distance_map(
@@ -631,4 +667,5 @@ def distance_map(
         bucket_near=float(bucket_near),
         model=model.name,
         n_observations=controller.n_observations,
+        controller=controller.name,
     )

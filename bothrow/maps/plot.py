@@ -25,6 +25,14 @@ def _figure(width: float, height: float) -> Any:
     return Figure(figsize=(width, height), dpi=110, layout="constrained")
 
 
+def _shade(ax: Any, x: np.ndarray, mask: np.ndarray, label: str | None = None) -> None:
+    """Shade the runs of ``x`` where ``mask`` holds, behind the curves (one legend entry)."""
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(int), [0]])))
+    for start, stop in zip(edges[::2], edges[1::2], strict=True):
+        ax.axvspan(x[start], x[stop - 1], color="C1", alpha=0.2, lw=0, zorder=0, label=label)
+        label = None
+
+
 def _no_band_note(ax: Any, model: str) -> None:
     # An empty handle puts the note in the legend, where it cannot cover the curves.
     ax.plot([], [], " ", label=f"no credible band: {model!r} has no posterior uncertainty")
@@ -35,13 +43,15 @@ def plot_map(
 ) -> Any:
     """Draw the greedy-action curves against the context.
 
-    Panels: the probability with its band (and the truth), the latent standard deviation, and
+    Panels: the probability with its band (and the truth); how sure the controller is, as the
+    band's width beside the latent posterior standard deviation, with the contexts where throws
+    would teach the controller most (:meth:`UncertaintyMap.teaches_most`) shaded in both; and
     the greedy action per dimension.
 
     Args:
         m: The map.
         path: Where to save a PNG (None: only return the figure).
-        title: Figure title (default: model name and training set size).
+        title: Figure title (default: the controller's name and training set size).
 
     Returns:
         The matplotlib :class:`~matplotlib.figure.Figure`.
@@ -68,12 +78,27 @@ def plot_map(
     ax.legend(loc="lower left", fontsize=8, ncol=2)
     ax.grid(alpha=0.3)
 
+    teach = m.teaches_most()
+    if teach is not None:
+        _shade(ax, s, teach)
+
     ax = fig.add_subplot(grid[0, cols - 1])
-    ax.plot(s, m.latent_std, color="C3", lw=1.5)
-    ax.set_xlabel(f"{m.context_name} [{cu}]")
-    ax.set_ylabel("latent posterior std")
-    if not m.has_uncertainty:
+    width = m.band_width
+    if m.has_uncertainty and width is not None and teach is not None:
+        ax.plot(s, width, color="C0", lw=2, label=f"width of the {band_name(m.level)} band")
+        _shade(ax, s, teach, label="throws here would teach\nthe controller most")
+        ax.set_ylabel("band width of P(success)")
+        ax.set_ylim(0.0, 1.02)
+        latent = ax.twinx()
+        latent.plot(s, m.latent_std, color="C3", lw=1, ls="--")
+        latent.set_ylabel("latent posterior std (dashed)", color="C3")
+        latent.tick_params(axis="y", colors="C3")
+        ax.legend(loc="upper left", fontsize=7)
+    else:
+        ax.plot(s, m.latent_std, color="C3", lw=1.5)
+        ax.set_ylabel("latent posterior std")
         ax.text(0.5, 0.75, "no uncertainty", transform=ax.transAxes, ha="center", color="0.3")
+    ax.set_xlabel(f"{m.context_name} [{cu}]")
     ax.grid(alpha=0.3)
 
     ok = m.observed_outcomes > 0.5
@@ -95,7 +120,7 @@ def plot_map(
         ax.grid(alpha=0.3)
         if j == 0:
             ax.legend(fontsize=7, loc="best")
-    fig.suptitle(title or f"{m.model} after {m.n_observations} throws")
+    fig.suptitle(title or f"{m.controller or m.model} after {m.n_observations} throws")
     if path is not None:
         fig.savefig(path)
     return fig
@@ -193,7 +218,8 @@ def plot_heat(
             ax.set_ylabel(f"{h.action} [{shown}]")
     fig.suptitle(
         title
-        or f"{m.model} after {m.n_observations} throws: other action dims at their greedy values"
+        or f"{m.controller or m.model} after {m.n_observations} throws: other action dims at "
+        "their greedy values"
         " (dotted: greedy action; o success, x failure)",
         fontsize=10,
     )
@@ -207,7 +233,9 @@ def plot_distance(
 ) -> Any:
     """Draw the paper's Fig. 5: probability at the greedy action against the bucket distance.
 
-    The belt's extent is shaded when the map extrapolates beyond it.
+    The distance axis runs as the context plots' ``s`` axis does, the bucket on the right
+    (``distance = bucket_near - s``). Where the map extrapolates beyond the belt the background
+    is hatched, so the band stays as visible there as on the belt.
 
     Args:
         d: The distance map.
@@ -236,15 +264,30 @@ def plot_distance(
     ax.plot(x, d.probability[order], color="C0", lw=2, label="model P(success)")
     if d.true_probability is not None:
         ax.plot(x, d.true_probability[order], color="k", ls="--", lw=1.2, label="true P(success)")
-    on = d.distance[d.inside]
-    if on.size and not d.inside.all():
-        ax.axvspan(on.min(), on.max(), color="0.9", zorder=0, label="on the belt")
-    ax.set_xlabel("distance from the bucket's near wall [m]")
+    off = ~d.inside[order]
+    if off.any() and not off.all():
+        label: str | None = "beyond the belt (extrapolated)"
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], off.astype(int), [0]])))
+        for start, stop in zip(edges[::2], edges[1::2], strict=True):
+            ax.axvspan(
+                x[start],
+                x[stop - 1],
+                facecolor="none",
+                edgecolor="0.75",
+                hatch="//",
+                lw=0,
+                zorder=0,
+                label=label,
+            )
+            label = None
+    ax.set_xlim(x[-1], x[0])  # as the s axis runs: far from the bucket left, near it right
+    ax.set_xlabel("distance from the bucket's near wall [m] (the bucket on the right)")
     ax.set_ylabel("P(success) at the greedy action")
     ax.set_ylim(-0.02, 1.02)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="lower left")
-    ax.set_title(title or f"{d.model} after {d.n_observations} throws", fontsize=10)
+    name = d.controller or d.model
+    ax.set_title(title or f"{name} after {d.n_observations} throws", fontsize=10)
     if path is not None:
         fig.savefig(path)
     return fig

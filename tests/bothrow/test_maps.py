@@ -226,6 +226,42 @@ def test_save_and_plot(
     assert (tmp_path / "distance.png").stat().st_size > 1000
 
 
+def test_figures_name_the_preset_and_say_where_throws_teach_most(
+    gp_map: maps.UncertaintyMap, gp
+) -> None:
+    ctrl, cell = gp
+    assert gp_map.controller == "gp-ucb" and gp_map.summary()["controller"] == "gp-ucb"
+    fig = maps.plot_map(gp_map)
+    assert fig._suptitle.get_text() == "gp-ucb after 40 throws"
+    width = gp_map.band_width
+    teach = gp_map.teaches_most(0.25)
+    assert teach[np.argmax(width)] and teach.sum() == np.sum(width >= np.quantile(width, 0.75))
+    assert gp_map.summary()["widest_band"]["width"] == pytest.approx(width.max())
+    sure = fig.axes[1]
+    assert sure.get_ylabel() == "band width of P(success)"
+    labels = [t.get_text() for t in sure.get_legend().get_texts()]
+    assert "throws here would teach\nthe controller most" in labels
+    # The latent std beside it, on a twin axis sharing the panel's x axis.
+    assert any("latent posterior std" in a.get_ylabel() for a in fig.axes if a is not sure)
+    with pytest.raises(InvalidInput, match="share=0"):
+        gp_map.teaches_most(0)
+
+
+def test_distance_figure_runs_as_the_context_axis_and_keeps_the_band_visible(
+    gp_map: maps.UncertaintyMap, gp
+) -> None:
+    ctrl, cell = gp
+    d = maps.distance_map(ctrl, cell.config.bucket_near, extend=0.05, base=gp_map)
+    fig = maps.plot_distance(d)
+    ax = fig.axes[0]
+    assert ax.get_title() == "gp-ucb after 40 throws"
+    left, right = ax.get_xlim()
+    # The bucket is on the + side of s: the near end (small distance) on the right, as in s.
+    assert left == pytest.approx(d.distance.max()) and right == pytest.approx(d.distance.min())
+    spans = [p for p in ax.patches if p.get_hatch()]
+    assert spans and all(p.get_facecolor()[3] == 0 for p in spans)  # hatched, never filled
+
+
 def test_bad_input(mlp: tuple[Controller, ProjectileCell]) -> None:
     ctrl, _ = mlp
     fresh = Controller.preset("paper", seed=0)
@@ -275,7 +311,7 @@ def test_map_command_fresh_run(tmp_path, capsys) -> None:
     argv += ["--heat-actions", "3", "--out", str(out)]
     assert main(argv) == 0
     printed = capsys.readouterr().out
-    assert "mlp, 30 throws" in printed and "MAE" in printed
+    assert "paper, 30 throws" in printed and "MAE" in printed  # the preset's name
     for name in ("map.png", "heat.png", "distance.png", "map.csv", "summary.json"):
         assert (out / name).exists(), name
     summary = json.loads((out / "summary.json").read_text())

@@ -25,12 +25,19 @@ def _figure(width: float, height: float) -> Any:
     return Figure(figsize=(width, height), dpi=110, layout="constrained")
 
 
-def _shade(ax: Any, x: np.ndarray, mask: np.ndarray, label: str | None = None) -> None:
-    """Shade the runs of ``x`` where ``mask`` holds, behind the curves (one legend entry)."""
+def _spans(
+    ax: Any, x: np.ndarray, mask: np.ndarray, label: str | None = None, **style: Any
+) -> None:
+    """Span the runs of ``x`` where ``mask`` holds, behind the curves (one legend entry)."""
     edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(int), [0]])))
     for start, stop in zip(edges[::2], edges[1::2], strict=True):
-        ax.axvspan(x[start], x[stop - 1], color="C1", alpha=0.2, lw=0, zorder=0, label=label)
+        ax.axvspan(x[start], x[stop - 1], lw=0, zorder=0, label=label, **style)
         label = None
+
+
+def _shade(ax: Any, x: np.ndarray, mask: np.ndarray, label: str | None = None) -> None:
+    """Shade where throws would teach the controller most."""
+    _spans(ax, x, mask, label, color="C1", alpha=0.2)
 
 
 def _no_band_note(ax: Any, model: str) -> None:
@@ -266,20 +273,8 @@ def plot_distance(
         ax.plot(x, d.true_probability[order], color="k", ls="--", lw=1.2, label="true P(success)")
     off = ~d.inside[order]
     if off.any() and not off.all():
-        label: str | None = "beyond the belt (extrapolated)"
-        edges = np.flatnonzero(np.diff(np.concatenate([[0], off.astype(int), [0]])))
-        for start, stop in zip(edges[::2], edges[1::2], strict=True):
-            ax.axvspan(
-                x[start],
-                x[stop - 1],
-                facecolor="none",
-                edgecolor="0.75",
-                hatch="//",
-                lw=0,
-                zorder=0,
-                label=label,
-            )
-            label = None
+        label = "beyond the belt (extrapolated)"
+        _spans(ax, x, off, label, facecolor="none", edgecolor="0.75", hatch="//")
     ax.set_xlim(x[-1], x[0])  # as the s axis runs: far from the bucket left, near it right
     ax.set_xlabel("distance from the bucket's near wall [m] (the bucket on the right)")
     ax.set_ylabel("P(success) at the greedy action")

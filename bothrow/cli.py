@@ -20,7 +20,7 @@ from bothrow.errors import BothrowError
 __all__ = ["build_parser", "main"]
 
 #: Subcommand modules, in the order ``--help`` lists them.
-COMMANDS = ("demo", "learn", "runs", "study", "map", "emulate", "camera")
+COMMANDS = ("demo", "learn", "runs", "dashboard", "study", "map", "emulate", "camera")
 
 
 class HelpFormatter(argparse.HelpFormatter):

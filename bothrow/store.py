@@ -388,19 +388,33 @@ class Store:
             :attr:`space`).
         synchronous: SQLite ``synchronous`` level: ``"FULL"`` (default) survives power loss as
             well as a killed process; ``"NORMAL"`` survives a killed process, and is faster.
+        read_only: Open an existing log for reading only (SQLite ``mode=ro``): nothing is
+            created, migrated or written, and a writer in another process (``bothrow learn``)
+            goes on committing while this handle reads (a WAL reader never blocks it). A log of
+            an older schema reads its missing columns as None.
 
     Raises:
         StoreError: If the file is not a bothrow log (corrupt, foreign, or a newer schema), or
-            holds another space.
+            holds another space; with ``read_only``, also if it does not exist.
     """
 
     def __init__(
-        self, path: str | os.PathLike[str], space: Space | None = None, synchronous: str = "FULL"
+        self,
+        path: str | os.PathLike[str],
+        space: Space | None = None,
+        synchronous: str = "FULL",
+        *,
+        read_only: bool = False,
     ) -> None:
         if synchronous.upper() not in ("FULL", "NORMAL", "EXTRA"):
             raise InvalidInput(f"synchronous={synchronous!r} is not FULL, NORMAL or EXTRA")
         self.path = str(path)
+        self.read_only = bool(read_only)
+        self._columns: str | None = None
         self._leases: dict[int, _RunLease] = {}
+        if self.read_only:
+            self._open_read_only(space)
+            return
         if self.path != ":memory:":
             p = Path(self.path)
             if p.is_dir():
@@ -437,12 +451,36 @@ class Store:
 
     # -- opening ------------------------------------------------------------------------------
 
+    def _open_read_only(self, space: Space | None) -> None:
+        p = Path(self.path)
+        if self.path == ":memory:" or not p.is_file():
+            raise StoreError(f"no throw log at {self.path!r}")
+        uri = f"{p.resolve().as_uri()}?mode=ro"
+        try:
+            self._db = sqlite3.connect(uri, uri=True, timeout=30.0, isolation_level=None)
+            self._db.execute("PRAGMA query_only = ON")
+            self._check_and_create()
+        except sqlite3.DatabaseError as exc:
+            self._db.close()
+            raise StoreError(f"cannot read the throw log {self.path!r}: {exc}") from exc
+        except BaseException:
+            self._db.close()
+            raise
+        self._space = self._stored_space()
+        if space is not None and self._space is not None:
+            if _space_json(self._space) != _space_json(space):
+                diff = _space_difference(self._space, space)
+                self._db.close()
+                raise StoreError(f"the throw log {self.path!r} holds another space: {diff}")
+
     def _check_and_create(self) -> None:
         tables = {
             r[0]
             for r in self._db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")
             if not r[0].startswith("sqlite_")
         }
+        if not tables and self.read_only:
+            raise StoreError(f"{self.path!r} is an empty database, not a bothrow throw log")
         if not tables:
             # One script, one transaction; OR IGNORE lets two processes create it at once.
             self._db.executescript(
@@ -456,7 +494,8 @@ class Store:
                 + "');COMMIT;"
             )
             return
-        check = self._db.execute("PRAGMA quick_check").fetchone()[0]
+        # A reader skips the O(file) check: it writes nothing, and a damaged page fails its read.
+        check = "ok" if self.read_only else self._db.execute("PRAGMA quick_check").fetchone()[0]
         if check != "ok":
             raise StoreError(f"the throw log {self.path!r} is corrupt: {check}")
         if "meta" not in tables:
@@ -481,7 +520,7 @@ class Store:
         missing = {"runs", "throws"} - tables
         if missing:
             raise StoreError(f"{self.path!r} lacks the tables {', '.join(sorted(missing))}")
-        if int(version) < SCHEMA_VERSION:
+        if int(version) < SCHEMA_VERSION and not self.read_only:
             self._migrate(int(version))
 
     def _migrate(self, version: int) -> None:
@@ -546,6 +585,10 @@ class Store:
                 message names the run and the holder (pid, host, since when).
         """
         run_id = int(run_id)
+        if self.read_only:
+            raise StoreError(
+                f"the throw log {self.path!r} is open read-only: it cannot lease a run"
+            )
         if self.path == ":memory:" or run_id in self._leases:
             return
         self._leases[run_id] = _RunLease(f"{self.path}-run{run_id}.lock", run_id, self.path)
@@ -778,11 +821,11 @@ class Store:
         """Every stored throw of a run, in sequence order."""
         return list(self.iter_throws(run_id))
 
-    def iter_throws(self, run_id: int) -> Iterator[ThrowRecord]:
-        """Iterate over a run's throws in sequence order."""
+    def iter_throws(self, run_id: int, after: int = 0) -> Iterator[ThrowRecord]:
+        """Iterate over a run's throws in sequence order (those with ``seq > after``)."""
         cur = self._db.execute(
-            f"SELECT {', '.join(_THROW_FIELDS)} FROM throws WHERE run_id = ? ORDER BY seq",
-            (int(run_id),),
+            f"SELECT {self._select_fields()} FROM throws WHERE run_id = ? AND seq > ? ORDER BY seq",
+            (int(run_id), int(after)),
         )
         for r in cur:
             yield ThrowRecord(
@@ -810,6 +853,33 @@ class Store:
                 loop_table_s=r[21],
                 backlog=r[22],
             )
+
+    def _select_fields(self) -> str:
+        # A read-only handle on an older schema reads the columns it lacks as NULL.
+        if self._columns is None:
+            have = {r[1] for r in self._db.execute("PRAGMA table_info(throws)")}
+            self._columns = ", ".join(f if f in have else "NULL" for f in _THROW_FIELDS)
+        return self._columns
+
+    def drift_detections(self, run_id: int) -> list[dict[str, Any]]:
+        """A run's recorded drift detections, oldest first, each row as a dict ([] if none).
+
+        Read defensively: a log without a detections table (every log written before drift
+        detection was recorded) has none, and any columns the table holds are returned as
+        they are (JSON text decoded).
+        """
+        names = {
+            r[0] for r in self._db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")
+        }
+        table = next((t for t in _DRIFT_TABLES if t in names), None)
+        if table is None:
+            return []
+        cols = [r[1] for r in self._db.execute(f"PRAGMA table_info({table})")]
+        where, params = ("WHERE run_id = ?", (int(run_id),)) if "run_id" in cols else ("", ())
+        rows = self._db.execute(f"SELECT * FROM {table} {where} ORDER BY rowid", params)
+        return [
+            {c: _maybe_json(v) for c, v in zip(cols, row, strict=True)} for row in rows.fetchall()
+        ]
 
     def arrays(self, run_id: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """A run's contexts (``n x d_s``), actions (``n x d_a``) and outcome codes (``n``)."""
@@ -935,6 +1005,19 @@ class Store:
             )
         log.info("imported %d throws from %s as run %d", len(records), path, run_id)
         return run_id
+
+
+#: Tables that may hold drift detections, in order of preference.
+_DRIFT_TABLES = ("drift", "drift_detections", "detections")
+
+
+def _maybe_json(v: Any) -> Any:
+    if isinstance(v, str) and v[:1] in ("{", "["):
+        try:
+            return json.loads(v)
+        except ValueError:
+            return v
+    return v
 
 
 def _with_run(rec: ThrowRecord, run_id: int) -> ThrowRecord:

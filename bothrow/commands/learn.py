@@ -110,6 +110,25 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="no progress display (a progress bar on a terminal, else a status line every 2 s)",
     )
+    p.add_argument(
+        "--dashboard",
+        default=None,
+        metavar="[HOST:]PORT",
+        help="serve a live read-only web page of the run (loopback: e.g. 8050; see "
+        "'bothrow dashboard')",
+    )
+    p.add_argument(
+        "--dashboard-allow-remote",
+        action="store_true",
+        help="let --dashboard bind a non-loopback address (clients then need a token)",
+    )
+    p.add_argument(
+        "--evidence",
+        default=None,
+        metavar="DIR",
+        help="save each throw's camera evidence image in DIR (real or emulated cell; default "
+        "with --dashboard: STORE-evidence/ beside the store)",
+    )
     p.set_defaults(func=_run, torch=True)
 
 
@@ -173,6 +192,7 @@ def _config(args: argparse.Namespace, preset: str) -> dict[str, Any]:
         "max_staleness": getattr(args, "max_staleness", _default_staleness()),
         "pace": args.pace,
         "warm_start": args.warm_start,
+        "evidence": _evidence_dir(args),
     }
 
 
@@ -186,6 +206,21 @@ def status(stats: Any) -> str:
         f"success {'-' if math.isnan(rate) else f'{100 * rate:.0f}%'} (last {stats.window}), "
         f"misses {stats.misses}, refits {stats.refits}, backlog {stats.backlog}{bound}"
     )
+
+
+def _evidence_dir(args: argparse.Namespace) -> str | None:
+    """Where a real or emulated cell saves its evidence images (absolute; None: nowhere)."""
+    from pathlib import Path
+
+    cell = args.cell or "sim:projectile"
+    if cell.startswith("sim:"):
+        return None
+    if args.evidence is not None:
+        return str(Path(args.evidence).resolve())
+    if args.dashboard is not None:
+        store = Path(args.store).resolve()
+        return str(store.with_name(store.name + "-evidence"))
+    return None
 
 
 class _Progress:
@@ -234,6 +269,10 @@ def _run(args: argparse.Namespace) -> int:
 
     if args.throws is not None and args.throws < 0:
         raise InvalidInput(f"--throws {args.throws} must be >= 0")
+    if args.dashboard is not None:
+        from bothrow.dashboard.process import check_bind
+
+        check_bind(args.dashboard, args.dashboard_allow_remote)
     if args.resume:
         store = existing_store(args.store)
         try:
@@ -279,12 +318,14 @@ def _run(args: argparse.Namespace) -> int:
             camera=config.get("camera"),
             conveyor=config.get("conveyor"),
             detector=config.get("detector"),
+            evidence_dir=config.get("evidence"),
         )
     except BaseException:
         if store is not None:
             store.close()
         raise
     created = False
+    dashboard = None
     try:
         cell_space = getattr(cell, "space", None) or paper_space()
         if store is not None and store.space is not None:
@@ -328,6 +369,12 @@ def _run(args: argparse.Namespace) -> int:
         remaining = None if total is None else int(total) - (first - 1)
         if config.get("pace"):
             cell = Paced(cell, float(config["pace"]))
+        if args.dashboard is not None:
+            from bothrow.dashboard.process import DashboardProcess
+
+            dashboard = DashboardProcess(
+                args.store, run_id, args.dashboard, args.dashboard_allow_remote
+            )
         stop = threading.Event()
         progress = _Progress(total, args.print_throws, args.quiet)
         with interrupt_after_throw(stop), progress.bar:
@@ -349,6 +396,8 @@ def _run(args: argparse.Namespace) -> int:
         print(stats.split_line(), file=sys.stderr, flush=True)
         return 130 if stats.stopped == "interrupted" else 0
     finally:
+        if dashboard is not None:
+            dashboard.close()
         close = getattr(cell, "close", None)
         if callable(close):
             close()

@@ -284,12 +284,12 @@ CREATE TABLE throws (
 """
 
 
-def test_a_schema_1_log_is_migrated_and_keeps_its_throws(tmp_path):
+def _schema_1_log(tmp_path):
+    """A log of one throw, rewritten as a log of schema 1 (no time-split columns)."""
     db = tmp_path / "old.db"
     with Store(db, space=paper_space()) as st:
         run = st.start_run({"cell": "old"})
         st.record(_rec(run, 1))
-    # Rewrite it as a log of schema 1 (no time-split columns).
     con = sqlite3.connect(db)
     rows = con.execute("SELECT * FROM throws").fetchall()
     con.executescript("DROP TABLE throws;" + _SCHEMA_1_THROWS)
@@ -297,6 +297,11 @@ def test_a_schema_1_log_is_migrated_and_keeps_its_throws(tmp_path):
     con.execute("UPDATE meta SET value = '1' WHERE key = 'schema_version'")
     con.commit()
     con.close()
+    return db, run
+
+
+def test_a_schema_1_log_is_migrated_and_keeps_its_throws(tmp_path):
+    db, run = _schema_1_log(tmp_path)
     with Store(db) as st:
         (old,) = st.throws(run)
         assert old.seq == 1 and old.outcome == 1
@@ -446,3 +451,64 @@ def test_non_utf8_csv_is_refused_naming_the_file(db, tmp_path):
         with pytest.raises(InvalidInput, match=r"latin\.csv' is not UTF-8 text \(bytes b'\\xff"):
             st.import_csv(tmp_path / "latin.csv")
         assert [r.id for r in st.runs()] == [run]
+
+
+def test_a_read_only_handle_reads_a_live_log_and_writes_nothing(db):
+    with Store(db, space=paper_space()) as writer:
+        run = writer.start_run({"cell": "live"})
+        recs = _fill(writer, run, 5)
+        with Store(db, read_only=True) as reader:
+            assert reader.throws(run) == recs
+            assert [r.seq for r in reader.iter_throws(run, after=3)] == [4, 5]
+            more = _fill_from(writer, run, 6, 2)
+            assert [r.seq for r in reader.iter_throws(run, after=5)] == [6, 7]
+            assert reader.throws(run)[-2:] == more
+            with pytest.raises(sqlite3.OperationalError, match="readonly|read-only"):
+                reader.record(_rec(run, 8))
+            with pytest.raises(StoreError, match="read-only"):
+                reader.lease_run(run)
+            assert writer.n_throws(run) == 7
+
+
+def _fill_from(store, run, first, n):
+    recs = [_rec(run, seq) for seq in range(first, first + n)]
+    for r in recs:
+        store.record(r)
+    return recs
+
+
+def test_a_read_only_handle_refuses_a_missing_or_foreign_file_and_creates_nothing(tmp_path):
+    with pytest.raises(StoreError, match="no throw log"):
+        Store(tmp_path / "missing.db", read_only=True)
+    assert not (tmp_path / "missing.db").exists()
+    empty = tmp_path / "empty.db"
+    empty.write_bytes(b"")
+    with pytest.raises(StoreError, match="empty database"):
+        Store(empty, read_only=True)
+    assert empty.read_bytes() == b""
+
+
+def test_a_read_only_handle_reads_a_schema_1_log_without_migrating_it(tmp_path):
+    db, run = _schema_1_log(tmp_path)
+    with Store(db, read_only=True) as st:
+        (old,) = st.throws(run)
+        assert old.seq == 1 and old.robot_s is None and old.backlog is None
+    con = sqlite3.connect(db)
+    assert con.execute("SELECT value FROM meta WHERE key='schema_version'").fetchone() == ("1",)
+    con.close()
+
+
+def test_drift_detections_are_read_defensively(db):
+    with Store(db, space=paper_space()) as st:
+        run = st.start_run({"cell": "x"})
+        assert st.drift_detections(run) == []
+    con = sqlite3.connect(db)
+    con.execute("CREATE TABLE drift (run_id INTEGER, seq INTEGER, kind TEXT, evidence TEXT)")
+    con.execute("INSERT INTO drift VALUES (?, 40, 'step', ?)", (run, '{"llr": 7.5}'))
+    con.execute("INSERT INTO drift VALUES (?, 9, 'step', '{}')", (run + 1,))
+    con.commit()
+    con.close()
+    with Store(db, read_only=True) as st:
+        assert st.drift_detections(run) == [
+            {"run_id": run, "seq": 40, "kind": "step", "evidence": {"llr": 7.5}}
+        ]

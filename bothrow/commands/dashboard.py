@@ -56,8 +56,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--map-interval",
         type=float,
-        default=2.0,
-        help="least seconds between two refits of the page's uncertainty map (default 2)",
+        default=5.0,
+        help="least seconds between two refits of the page's uncertainty map (default 5)",
     )
     p.add_argument("--parent", type=int, default=None, help=argparse.SUPPRESS)
     p.add_argument("--nice", type=int, default=0, help=argparse.SUPPRESS)
@@ -69,6 +69,12 @@ def _run(args: argparse.Namespace) -> int:
 
     if args.nice:
         os.nice(args.nice)
+    if args.parent is not None:
+        import signal
+
+        # Started by 'bothrow learn', it ends with it: Ctrl-C is the learner's to handle (it
+        # finishes the throw in flight first).
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
     dash = open_dashboard(
         args.store,
         args.run,

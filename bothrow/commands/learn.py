@@ -214,6 +214,13 @@ def _evidence_dir(args: argparse.Namespace) -> str | None:
 
     cell = args.cell or "sim:projectile"
     if cell.startswith("sim:"):
+        if args.evidence is not None:
+            from bothrow.errors import InvalidInput
+
+            raise InvalidInput(
+                f"--evidence {args.evidence!r}: cell {cell!r} has no camera (a real or "
+                "emulated cell saves evidence images)"
+            )
         return None
     if args.evidence is not None:
         return str(Path(args.evidence).resolve())

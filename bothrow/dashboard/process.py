@@ -11,6 +11,7 @@ the parent dies.
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -21,8 +22,9 @@ from bothrow.errors import InvalidInput
 
 __all__ = ["NICE", "DashboardProcess", "check_bind"]
 
-#: Niceness added to the dashboard's process: the scheduler favours the learning loop.
-NICE = 10
+#: Niceness added to the dashboard's process (19, the lowest priority): where the cores are
+#: busy, the scheduler gives the learning loop the CPU first.
+NICE = 19
 
 
 def check_bind(bind: str, allow_remote: bool) -> tuple[str, int]:
@@ -55,7 +57,10 @@ class DashboardProcess:
         self, store: str, run_id: int, bind: str, allow_remote: bool = False, window: int = 50
     ) -> None:
         check_bind(bind, allow_remote)
+        # Niced from its first instruction (its imports too), by nice(1) where there is one.
+        nice = shutil.which("nice")
         cmd = [
+            *([nice, "-n", str(NICE)] if nice else []),
             sys.executable,
             "-m",
             "bothrow.cli",
@@ -70,9 +75,9 @@ class DashboardProcess:
             str(int(window)),
             "--parent",
             str(os.getpid()),
-            "--nice",
-            str(NICE),
         ]
+        if not nice:
+            cmd += ["--nice", str(NICE)]
         if allow_remote:
             cmd.append("--allow-remote")
         # Its URL line and its errors go to the learner's stderr.

@@ -49,6 +49,9 @@ log = logging.getLogger(__name__)
 #: Port of ``--dashboard`` when only a host is given.
 DEFAULT_PORT = 8050
 
+#: Least seconds between two drawings of the figures (the page polls once a second).
+RENDER_EVERY = 1.0
+
 _STATIC = {
     "/": ("index.html", "text/html; charset=utf-8"),
     "/static/dashboard.js": ("dashboard.js", "text/javascript; charset=utf-8"),
@@ -208,7 +211,7 @@ class Dashboard:
         token: str | None = None,
         window: int = 50,
         poll: float = 0.5,
-        map_interval: float | None = 2.0,
+        map_interval: float | None = 5.0,
         parent_pid: int | None = None,
     ) -> None:
         self.remote = not is_loopback(host)
@@ -228,14 +231,6 @@ class Dashboard:
         self.window = window
         self.poll = float(poll)
         self.parent_pid = parent_pid
-        self._store = Store(self.store_path, read_only=True)
-        try:
-            self.info = self._store.run(run_id)
-        except BaseException:
-            self._store.close()
-            raise
-        self.state = RunState(self.info, window, Path(self.store_path).resolve().parent)
-        self.mapper = MapWorker(self.store_path, self.info, interval=map_interval)
         self._lock = threading.Lock()
         self._render_wake = threading.Event()
         self._figures_version = ""
@@ -244,11 +239,15 @@ class Dashboard:
         self._figures: dict[str, bytes] = {}
         self._stop = threading.Event()
         self._read_error: str | None = None
-        self._read()  # the page has the log's throws from its first request
+        # Each thread reads through a handle of its own (an SQLite connection is one thread's).
+        with Store(self.store_path, read_only=True) as store:
+            self.info = store.run(run_id)
+            self.state = RunState(self.info, window, Path(self.store_path).resolve().parent)
+            self.mapper = MapWorker(self.store_path, self.info, interval=map_interval)
+            self._read(store)  # the page has the log's throws from its first request
         try:
             self._server = _Server((host, int(port)), self)
         except OSError as exc:
-            self._store.close()
             raise InvalidInput(f"cannot serve the dashboard on {host}:{port}: {exc}") from exc
         self.host, self.port = host, int(self._server.server_address[1])
         self._threads: list[threading.Thread] = []
@@ -297,7 +296,6 @@ class Dashboard:
         for t in self._threads:
             t.join(5.0)
         self._threads = []
-        self._store.close()
 
     def __enter__(self) -> Dashboard:
         return self.start()
@@ -306,25 +304,23 @@ class Dashboard:
         self.close()
 
     def _watch(self) -> None:
-        # The handle was opened in the constructor's thread; this thread reads through its own.
-        self._store.close()
-        self._store = Store(self.store_path, read_only=True)
-        while not self._stop.wait(self.poll):
-            if self.parent_pid is not None and os.getppid() != self.parent_pid:
-                log.info("the learning process has ended: the dashboard stops")
-                self._stop.set()
-                threading.Thread(target=self._server.shutdown, daemon=True).start()
-                return
-            self._read()
+        with Store(self.store_path, read_only=True) as store:
+            while not self._stop.wait(self.poll):
+                if self.parent_pid is not None and os.getppid() != self.parent_pid:
+                    log.info("the learning process has ended: the dashboard stops")
+                    self._stop.set()
+                    threading.Thread(target=self._server.shutdown, daemon=True).start()
+                    return
+                self._read(store)
 
-    def _read(self) -> None:
+    def _read(self, store: Store) -> None:
         try:
             last = self.state.last_seq
             # The last throw again: its commit time is written with the next one.
-            new = list(self._store.iter_throws(self.info.id, after=max(last - 1, 0)))
+            new = list(store.iter_throws(self.info.id, after=max(last - 1, 0)))
             if new and new[0].seq == last and new[0] == self.state.recent[-1]:
                 new = new[1:]
-            drift = self._store.drift_detections(self.info.id)
+            drift = store.drift_detections(self.info.id)
             self._read_error = None
         except Exception as exc:  # noqa: BLE001 - the log may be mid-migration or gone
             self._read_error = f"{type(exc).__name__}: {exc}"
@@ -376,10 +372,13 @@ class Dashboard:
         return snap
 
     def _render(self) -> None:
-        """Redraw the figures whenever the run or the map has changed (coalescing updates)."""
+        """Redraw the figures when the run or the map has changed.
+
+        At most every :data:`RENDER_EVERY` seconds: the updates in between are drawn together.
+        """
         from bothrow.dashboard import figures
 
-        while not self._stop.is_set():
+        while not self._stop.wait(RENDER_EVERY):
             self._render_wake.wait(1.0)
             self._render_wake.clear()
             with self._lock:

@@ -144,7 +144,7 @@ def test_the_page_follows_a_simulated_run(browser: Any, loop_thread: Any, tmp_pa
         width = [u - v for u, v in zip(m["upper"], m["lower"], strict=True)]
         assert (m["unsure"] != []) == (max(width) > m["unsure_width"])
         assert seen["drift"] == "none recorded"
-        _shot(page, tmp_path, "dashboard-sim-paper.png")
+        _shot(page, tmp_path, "dashboard-sim.png")
         page.close()
     assert errors == []
 

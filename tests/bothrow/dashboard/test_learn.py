@@ -38,7 +38,8 @@ def test_learn_serves_its_run_and_the_page_ends_with_it(tmp_path: Path) -> None:
         assert url.startswith("http://127.0.0.1:")
         deadline = time.monotonic() + 60
         while True:
-            state = json.load(urllib.request.urlopen(url + "api/state", timeout=30))
+            with urllib.request.urlopen(url + "api/state", timeout=30) as r:
+                state = json.load(r)
             if state["throws"] >= 2 or time.monotonic() > deadline:
                 break
             time.sleep(0.3)
@@ -52,10 +53,13 @@ def test_learn_serves_its_run_and_the_page_ends_with_it(tmp_path: Path) -> None:
             proc.kill()
             proc.wait()
     reader.join(10)
+    assert proc.stderr is not None
+    proc.stderr.close()
     deadline = time.monotonic() + 15
     while time.monotonic() < deadline:
         try:
-            urllib.request.urlopen(url + "api/state", timeout=2)
+            with urllib.request.urlopen(url + "api/state", timeout=2):
+                pass
         except (urllib.error.URLError, ConnectionError):
             break
         time.sleep(0.2)

@@ -135,7 +135,8 @@ def test_the_page_follows_a_simulated_run(browser: Any, loop_thread: Any, tmp_pa
         _wait(page, FIGURES_LOADED)
         seen = page.evaluate(READ_PAGE)
         _assert_matches_store(seen, store, lt.run_id, 50)
-        state = json.load(urllib.request.urlopen(dash.url + "api/state"))
+        with urllib.request.urlopen(dash.url + "api/state") as r:
+            state = json.load(r)
         m = state["map"]
         assert float(seen["esr"]) == pytest.approx(sum(m["probability"]) / len(m["s"]))
         lo, hi = sum(m["lower"]) / len(m["s"]), sum(m["upper"]) / len(m["s"])

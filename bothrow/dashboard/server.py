@@ -240,11 +240,11 @@ class Dashboard:
         self._stop = threading.Event()
         self._read_error: str | None = None
         # Each thread reads through a handle of its own (an SQLite connection is one thread's).
-        with Store(self.store_path, read_only=True) as store:
-            self.info = store.run(run_id)
+        with Store(self.store_path, read_only=True) as handle:
+            self.info = handle.run(run_id)
             self.state = RunState(self.info, window, Path(self.store_path).resolve().parent)
             self.mapper = MapWorker(self.store_path, self.info, interval=map_interval)
-            self._read(store)  # the page has the log's throws from its first request
+            self._read(handle)  # the page has the log's throws from its first request
         try:
             self._server = _Server((host, int(port)), self)
         except OSError as exc:

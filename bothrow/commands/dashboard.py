@@ -17,11 +17,16 @@ import argparse
 import os
 import sys
 
-__all__ = ["TOKEN_ENV", "add_security_options", "register"]
+__all__ = ["NICE_ENV", "PARENT_ENV", "TOKEN_ENV", "add_security_options", "register"]
 
 #: Environment variable holding the token of a remote dashboard (a command line is visible to
 #: every user of the machine; the environment is not).
 TOKEN_ENV = "BOTHROW_DASHBOARD_TOKEN"
+
+#: Set for the dashboard that ``bothrow learn`` starts: the learner's pid (the page stops when
+#: that process is gone) and a niceness to add where no nice(1) started it.
+PARENT_ENV = "BOTHROW_DASHBOARD_PARENT"
+NICE_ENV = "BOTHROW_DASHBOARD_NICE"
 
 
 def add_security_options(p: argparse.ArgumentParser, prefix: str = "") -> None:
@@ -59,17 +64,19 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=5.0,
         help="least seconds between two refits of the page's uncertainty map (default 5)",
     )
-    p.add_argument("--parent", type=int, default=None, help=argparse.SUPPRESS)
-    p.add_argument("--nice", type=int, default=0, help=argparse.SUPPRESS)
     p.set_defaults(func=_run)
 
 
 def _run(args: argparse.Namespace) -> int:
     from bothrow.dashboard import open_dashboard
 
-    if args.nice:
-        os.nice(args.nice)
-    if args.parent is not None:
+    # Set by 'bothrow learn --dashboard' (bothrow.dashboard.process) for the child it starts.
+    nice = int(os.environ.pop(NICE_ENV, "0") or 0)
+    parent = os.environ.pop(PARENT_ENV, "")
+    parent_pid = int(parent) if parent.isdigit() else None
+    if nice:
+        os.nice(nice)
+    if parent_pid is not None:
         import signal
 
         # Started by 'bothrow learn', it ends with it: Ctrl-C is the learner's to handle (it
@@ -83,7 +90,7 @@ def _run(args: argparse.Namespace) -> int:
         token=os.environ.get(TOKEN_ENV) or None,
         window=args.window,
         map_interval=args.map_interval,
-        parent_pid=args.parent,
+        parent_pid=parent_pid,
     )
     with dash:
         print(

@@ -115,7 +115,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=None,
         metavar="[HOST:]PORT",
         help="serve a live read-only web page of the run (loopback: e.g. 8050; see "
-        "'bothrow dashboard')",
+        "'bothrow dashboard'; default: none)",
     )
     p.add_argument(
         "--dashboard-allow-remote",

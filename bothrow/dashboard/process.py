@@ -17,6 +17,7 @@ import sys
 from pathlib import Path
 
 from bothrow.cell._net import is_loopback
+from bothrow.commands.dashboard import NICE_ENV, PARENT_ENV
 from bothrow.dashboard.server import parse_bind
 from bothrow.errors import InvalidInput
 
@@ -73,15 +74,16 @@ class DashboardProcess:
             bind,
             "--window",
             str(int(window)),
-            "--parent",
-            str(os.getpid()),
         ]
-        if not nice:
-            cmd += ["--nice", str(NICE)]
         if allow_remote:
             cmd.append("--allow-remote")
+        env = {**os.environ, PARENT_ENV: str(os.getpid())}
+        if not nice:
+            env[NICE_ENV] = str(NICE)
         # Its URL line and its errors go to the learner's stderr.
-        self.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL)
+        self.proc = subprocess.Popen(
+            cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, env=env
+        )
 
     def close(self, timeout: float = 10.0) -> None:
         """Stop the dashboard (idempotent)."""

@@ -14,6 +14,7 @@ HELPS = [
     ["demo"],
     ["learn"],
     ["runs"],
+    ["dashboard"],
     ["study"],
     ["map"],
     ["emulate"],

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import math
 import time
 import warnings
 from typing import Any
@@ -17,6 +18,8 @@ from bothrow.acquisition.greedy import Greedy
 from bothrow.errors import FitWarning, InvalidInput
 from bothrow.models.base import SuccessModel
 from bothrow.presets import get_preset, parse_spec
+from bothrow.models.cycle import CycleTimeModel
+from bothrow.objectives import Objective, make_objective
 from bothrow.space import Space, paper_space
 from bothrow.types import Outcome
 
@@ -46,6 +49,12 @@ class Controller:
         initial_design: :meth:`act` throws the first this many actions from a scrambled Sobol
             sequence over the action box (whatever the context), then asks the acquisition;
             0 (default) asks the acquisition from the first fit on. :meth:`best` is unchanged.
+        objective: What :meth:`act` and :meth:`best` maximise (:mod:`bothrow.objectives`):
+            ``"success"`` (default; the paper's), ``"throughput"``, ``"fastest-above"``, or an
+            :class:`~bothrow.objectives.Objective`. An objective other than ``success`` makes
+            every refit also fit a :class:`~bothrow.models.cycle.CycleTimeModel` on the cycle
+            times the outcomes carried, attached to the model as its ``cycle``.
+        floor: ``fastest-above``'s success floor (0.95 when None); only with that objective.
 
     Example:
         >>> ctrl = Controller.preset("paper", seed=0)
@@ -64,6 +73,8 @@ class Controller:
         greedy: Acquisition | None = None,
         name: str | None = None,
         initial_design: int = 0,
+        objective: str | Objective | None = None,
+        floor: float | None = None,
     ) -> None:
         if int(refit_every) < 0:
             raise InvalidInput(f"refit_every={refit_every!r} must be >= 0")
@@ -84,7 +95,11 @@ class Controller:
             m = max(0, (self.initial_design - 1).bit_length())  # a power of 2 keeps the balance
             self._design = sobol.random_base2(m)[: self.initial_design]
         self.name = name or f"{model.name}-{acquisition.name}"
+        self.objective = make_objective(objective, **({} if floor is None else {"floor": floor}))
+        self.acquisition.set_objective(self.objective)
+        self.greedy.set_objective(self.objective)
         self._X: list[np.ndarray] = []
+        self._cycle: list[float] = []
         self._y: list[float] = []
         self._side: list[float] = []
         self.n_unknown = 0
@@ -114,7 +129,9 @@ class Controller:
             seed: Seed or generator.
             space: Spaces (the paper preset by default).
             refit_every: Refit schedule (see :class:`Controller`).
-            **kwargs: Preset options (e.g. ``epsilon`` for ``"paper"``), over the spec's.
+            **kwargs: Preset options (e.g. ``epsilon`` for ``"paper"``), over the spec's; every
+                preset takes ``objective`` (``success``, ``throughput``, ``fastest-above``) and
+                ``floor`` (``fastest-above``'s success floor, 0.95 by default).
 
         Raises:
             InvalidInput: For an unknown preset name or an option the preset does not take.
@@ -137,6 +154,13 @@ class Controller:
             name=preset.name,
             **parts.controller_options,
         )
+
+    def set_objective(self, objective: str | Objective) -> None:
+        """Make :meth:`act` and :meth:`best` maximise ``objective`` from the next refit on."""
+        self.objective = make_objective(objective)
+        self.acquisition.set_objective(self.objective)
+        self.greedy.set_objective(self.objective)
+        self.table = None
 
     # -- data ---------------------------------------------------------------------------------
 
@@ -184,6 +208,7 @@ class Controller:
         )
         self._y.append(float(r.code))
         self._side.append(float(r.side))
+        self._cycle.append(math.nan if r.cycle_time is None else float(r.cycle_time))
         self._since_refit += 1
         if refit is False:
             return False
@@ -192,6 +217,10 @@ class Controller:
         return False
 
     # -- fitting ------------------------------------------------------------------------------
+
+    def cycle_times(self) -> Tensor:
+        """Cycle time of each known outcome, s (``n``; NaN where the cell reported none)."""
+        return torch.as_tensor(np.asarray(self._cycle, dtype=np.float64))
 
     def miss_sides(self) -> Tensor:
         """Side of each known outcome (``n``): -1 short, +1 long, 0 success or side unknown."""
@@ -206,8 +235,24 @@ class Controller:
         """
         if getattr(self.model, "uses_sides", False):
             side = self.miss_sides()[: y.shape[0]]
-            return self.model.fitted(X, y, seed=seed, side=side)  # type: ignore[call-arg]
-        return self.model.fitted(X, y, seed=seed)
+            model = self.model.fitted(X, y, seed=seed, side=side)  # type: ignore[call-arg]
+        else:
+            model = self.model.fitted(X, y, seed=seed)
+        if self.objective.needs_cycle_time:
+            model.cycle = self._fit_cycle(X, seed)
+        return model
+
+    def _fit_cycle(self, X: Tensor, seed: int) -> CycleTimeModel | None:
+        """The cycle-time model on the first ``len(X)`` outcomes (None without cycle times)."""
+        T = self.cycle_times()[: X.shape[0]]
+        if not bool((~torch.isnan(T)).any()):
+            log.warning(
+                "no cycle times reported yet: the %s objective acts as success", self.objective.name
+            )
+            return None
+        previous = getattr(self.model, "cycle", None)
+        base = previous if previous is not None else CycleTimeModel(self.space.dim)
+        return base.fitted(X, T, seed=seed)
 
     def refit(self) -> bool:
         """Refit the model on every known outcome so far.
@@ -378,6 +423,25 @@ class Controller:
         return float(p[0]) if single else p
 
     @single_threaded
+    def cycle_time(self, context: Any, action: Any) -> Any:
+        """Predicted cycle time at one (context, action) pair (a float, s) or a batch (an array).
+
+        Raises:
+            InvalidInput: If the model carries no cycle-time model (objective ``success``, or
+                no cycle time reported yet).
+        """
+        cycle = getattr(self.model, "cycle", None)
+        if cycle is None:
+            raise InvalidInput(
+                "the controller has no cycle-time model: use an objective other than success "
+                "and observe throws whose cell reports cycle times"
+            )
+        X, single = self._joint(context, action)
+        with torch.no_grad():
+            T = cycle.mean_time(X).numpy()
+        return float(T[0]) if single else T
+
+    @single_threaded
     def success_interval(self, context: Any, action: Any, level: float = 0.9) -> Any:
         """Credible band ``(lower, upper)`` of ``P(success)`` at ``level`` (GP models only).
 
@@ -398,6 +462,7 @@ class Controller:
     def __repr__(self) -> str:
         return (
             f"Controller({self.name!r}, model={self.model.name!r}, "
-            f"acquisition={self.acquisition!r}, refit_every={self.refit_every}, "
+            f"acquisition={self.acquisition!r}, objective={self.objective!r}, "
+            f"refit_every={self.refit_every}, "
             f"n={self.n_observations})"
         )

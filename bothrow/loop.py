@@ -692,6 +692,7 @@ def run(
                 loop_refit_s=refit_s,
                 loop_table_s=table_s,
                 backlog=backlog,
+                cycle_s=outcome.cycle_time,
             )
             t3 = time.perf_counter()
             store.record(rec, previous_commit=last_commit)

@@ -32,6 +32,18 @@ velocity and lands where its centre crosses the rim plane, descending:
 
     x_{land} = x_r + v_x \frac{v_h + \sqrt{v_h^2 + 2 g (h_r - h_{rim})}}{g}.
 
+The robot is ready for the next pick when it is back at the pick pose: the return move starts
+when the outward move has ended and the object has left the gripper, and takes as long as the
+outward move (the same path under the same limits), so the *cycle time* is
+
+.. math::
+
+    T_{cycle} = \max(L + T, t + \delta) + T
+
+for a move latency ``L`` and a release ``delta`` after the open command (:func:`cycle_time`).
+A throw releases during the move, so its cycle is ``L + 2 T``; a drop (pick-and-place) waits
+for the release after the move has stopped.
+
 Every function here works on torch tensors (differentiable, broadcasting), so the
 physics-informed model (:mod:`bothrow.models.physics`) optimises and samples through it.
 """
@@ -56,6 +68,7 @@ __all__ = [
     "THETA_NAMES",
     "CellDescription",
     "PriorRange",
+    "cycle_time",
     "landing",
     "move_duration",
     "paper_cell",
@@ -91,6 +104,41 @@ def move_duration(
     k_v, k_a = MOTION_LAWS[law]
     dist = torch.sqrt(y * y + z * z).clamp_min(1e-9)
     return torch.maximum(k_v * dist / max_speed, torch.sqrt(k_a * dist / max_acceleration))
+
+
+def cycle_time(
+    t: Tensor,
+    y: Tensor,
+    z: Tensor,
+    delay: Tensor | float,
+    max_speed: Tensor | float,
+    max_acceleration: Tensor | float,
+    law: str,
+    move_latency: Tensor | float,
+) -> Tensor:
+    """Time from the throw trigger to the robot back at the pick pose, s (broadcasting).
+
+    ``max(L + T, t + delay) + T`` with ``T`` the move's duration (:func:`move_duration`): the
+    return starts once the move has ended and the gripper has let go.
+
+    Args:
+        t: When the open command is sent, s after the trigger.
+        y: The move's horizontal component (towards the bucket), m.
+        z: The move's vertical component, m.
+        delay: The release's lag behind the open command, s.
+        max_speed: The tool centre point's speed limit, m/s.
+        max_acceleration: Its acceleration limit, m/s^2.
+        law: The motion law (a key of :data:`MOTION_LAWS`).
+        move_latency: Time from the trigger to the start of the move, s.
+
+    Example:
+        >>> t, y, z, delay = (torch.tensor(v) for v in (0.08, 0.07, 0.06, 0.085))
+        >>> round(float(cycle_time(t, y, z, delay, 4.0, 40.0, "cycloidal", 0.075)), 3)
+        0.316
+    """
+    T = move_duration(y, z, max_speed, max_acceleration, law)
+    release = torch.as_tensor(t + delay, dtype=T.dtype)
+    return torch.maximum(move_latency + T, release) + T
 
 
 @dataclass(frozen=True)

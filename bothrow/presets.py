@@ -50,8 +50,10 @@ __all__ = [
     "register_preset",
 ]
 
-#: Options every preset passes to :class:`~bothrow.Controller` itself.
-CONTROLLER_OPTIONS: tuple[str, ...] = ("initial_design",)
+#: Options every preset passes to :class:`~bothrow.Controller` itself: the initial design, and
+#: what the controller maximises (``objective``: success, throughput or fastest-above, with
+#: ``floor`` for fastest-above; :mod:`bothrow.objectives`).
+CONTROLLER_OPTIONS: tuple[str, ...] = ("initial_design", "objective", "floor")
 #: Options of the action search, shared by the exploratory and the greedy policy.
 SEARCH_OPTIONS: tuple[str, ...] = ("num_restarts", "raw_samples")
 
@@ -98,7 +100,8 @@ class Preset:
         model_options: The model part's options.
         policy_options: The exploratory policy's options.
         search: The action search's settings, shared by both policies.
-        controller_options: Options of :class:`~bothrow.Controller` (``initial_design``).
+        controller_options: Options of :class:`~bothrow.Controller` (``initial_design``,
+            ``objective``, ``floor``).
         choices: Layers a spec may switch, ``policy`` or ``greedy``: the value a spec gives
             (``policy=ucb``) mapped to the key of the part in :data:`POLICIES`.
     """

@@ -15,7 +15,16 @@ import numpy as np
 
 from bothrow.errors import InvalidInput
 
-__all__ = ["ActionSpace", "Box", "ContextSpace", "Space", "paper_space"]
+__all__ = [
+    "SPACES",
+    "ActionSpace",
+    "Box",
+    "ContextSpace",
+    "Space",
+    "named_space",
+    "paper_space",
+    "wide_space",
+]
 
 
 @dataclass(frozen=True)
@@ -263,6 +272,11 @@ PAPER_ACTION = ActionSpace(
     ("t", "y", "z"), (0.060, 0.04, 0.04), (0.110, 0.10, 0.09), ("s", "m", "m")
 )
 
+PAPER_SPACE_DATA: dict[str, list[dict[str, Any]]] = {
+    "context": PAPER_CONTEXT.describe(),
+    "action": PAPER_ACTION.describe(),
+}
+
 
 def paper_space() -> Space:
     """The paper's cell as a :class:`Space`.
@@ -275,3 +289,46 @@ def paper_space() -> Space:
         ('t', 'y', 'z')
     """
     return Space(PAPER_CONTEXT, PAPER_ACTION)
+
+
+def _bounds(rows: Sequence[tuple[str, float, float, str]]) -> list[dict[str, Any]]:
+    return [{"name": n, "lower": lo, "upper": hi, "unit": u} for n, lo, hi, u in rows]
+
+
+#: Named spaces of the paper's cell, as data (:meth:`Space.describe`'s layout); see
+#: :func:`named_space`.
+SPACES: dict[str, dict[str, list[dict[str, Any]]]] = {
+    "paper": PAPER_SPACE_DATA,
+    "wide": {
+        "context": PAPER_SPACE_DATA["context"],
+        "action": _bounds(
+            [("t", 0.060, 0.450, "s"), ("y", 0.04, 0.60, "m"), ("z", 0.04, 0.09, "m")]
+        ),
+    },
+}
+
+
+def named_space(name: str) -> Space:
+    """A space from :data:`SPACES` by name (``"paper"``, ``"wide"``).
+
+    Raises:
+        InvalidInput: For an unknown name.
+
+    Example:
+        >>> named_space("wide").action.upper
+        (0.45, 0.6, 0.09)
+    """
+    if name not in SPACES:
+        raise InvalidInput(f"unknown space {name!r}; known: {', '.join(sorted(SPACES))}")
+    return Space.from_description(SPACES[name])
+
+
+def wide_space() -> Space:
+    """The paper's cell with a wider action box, where speed and sureness trade off.
+
+    The paper's context; ``t`` in [60, 450] ms, ``y`` in [0.04, 0.60] m, ``z`` in [0.04, 0.09]
+    m: the gripper may carry the object over the bucket (``s + y`` inside the opening, for
+    every context) and open there after the move has stopped, which drops it (pick-and-place:
+    slow, near-certain), or throw it from a short, fast move as in the paper's box.
+    """
+    return named_space("wide")

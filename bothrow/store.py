@@ -26,10 +26,13 @@ Tables (schema version :data:`SCHEMA_VERSION`):
     (this row's commit, s: written with the next throw's transaction, or when the loop ends),
     ``loop_refit_s`` and ``loop_table_s`` (the loop's own time on refits, i.e. synchronous fits
     and waits at the staleness bound, and on decision tables, before this decision, s) and
-    ``backlog`` (known outcomes the deciding model had not been fitted on).
+    ``backlog`` (known outcomes the deciding model had not been fitted on); and (schema 3)
+    ``cycle_s``, the throw's cycle time from the trigger to the robot ready for the next pick
+    as the cell reported it (s; NULL where the cell reports none, and in throws logged before).
 
-A log of schema 1 is migrated when it is opened (the timing columns are added, in one
-transaction); its throws keep NULL timings.
+A log of an older schema is migrated when it is opened (the missing columns are added, in one
+transaction); its throws keep NULL in them, so an old log shows no timings and no cycle times
+rather than wrong ones.
 
 A store holds runs of one :class:`~bothrow.space.Space`: opening it for another space, opening a
 file that is not a bothrow log, or importing a malformed CSV raises :class:`StoreError` (or
@@ -69,7 +72,7 @@ __all__ = ["SCHEMA_VERSION", "RunInfo", "Store", "ThrowRecord", "csv_columns"]
 log = logging.getLogger(__name__)
 
 #: Version of the database layout; a store written by a newer layout is refused.
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 
 _APPLICATION = "bothrow"
 
@@ -109,6 +112,7 @@ CREATE TABLE IF NOT EXISTS throws (
     loop_refit_s REAL,
     loop_table_s REAL,
     backlog INTEGER,
+    cycle_s REAL,
     PRIMARY KEY (run_id, seq)
 );
 """
@@ -122,6 +126,9 @@ _TIMING_COLUMNS = (
     ("loop_table_s", "REAL"),
     ("backlog", "INTEGER"),
 )
+
+#: Columns added by schema 3 (the cell's cycle time), with their SQL types.
+_CYCLE_COLUMNS = (("cycle_s", "REAL"),)
 
 _THROW_FIELDS = (
     "run_id",
@@ -141,10 +148,12 @@ _THROW_FIELDS = (
     "decision_s",
     "refit_s",
     "model_n",
-) + tuple(name for name, _ in _TIMING_COLUMNS)
+) + tuple(name for name, _ in _TIMING_COLUMNS + _CYCLE_COLUMNS)
 
+#: Fields of a schema-2 row (and of a CSV export written before cycle times).
+_V2_FIELDS = _THROW_FIELDS[: -len(_CYCLE_COLUMNS)]
 #: Fields of a schema-1 row (and of a CSV export written before the time split).
-_V1_FIELDS = _THROW_FIELDS[: -len(_TIMING_COLUMNS)]
+_V1_FIELDS = _V2_FIELDS[: -len(_TIMING_COLUMNS)]
 
 
 @dataclass(frozen=True)
@@ -177,6 +186,8 @@ class ThrowRecord:
         loop_table_s: The loop's time on decision tables before this decision, s.
         backlog: Known outcomes logged before this decision that the deciding model had not
             been fitted on.
+        cycle_s: The cell's cycle time for this throw (trigger to ready for the next pick),
+            s, or None where the cell reports none.
     """
 
     run_id: int
@@ -202,11 +213,12 @@ class ThrowRecord:
     loop_refit_s: float | None = None
     loop_table_s: float | None = None
     backlog: int | None = None
+    cycle_s: float | None = None
 
     @property
     def result(self) -> Outcome:
-        """The outcome as an :class:`~bothrow.types.Outcome`."""
-        return Outcome(self.outcome, self.reason, self.details)
+        """The outcome as an :class:`~bothrow.types.Outcome` (with its cycle time, if stored)."""
+        return Outcome(self.outcome, self.reason, self.details, cycle_time=self.cycle_s)
 
 
 @dataclass(frozen=True)
@@ -225,6 +237,9 @@ class RunInfo:
         unknown: Throws with an unknown outcome.
         last_seq: Highest sequence number (0 for an empty run).
         last_at: Unix time of the last throw, or None.
+        cycle_s: Mean cycle time of the throws whose cell reported one, s (None when none did).
+        cycle_known: Number of throws with a cycle time.
+        cycle_successes: Successes among them.
     """
 
     id: int
@@ -238,12 +253,25 @@ class RunInfo:
     unknown: int
     last_seq: int
     last_at: float | None
+    cycle_s: float | None = None
+    cycle_known: int = 0
+    cycle_successes: int = 0
 
     @property
     def success_rate(self) -> float:
         """Successes over known outcomes (NaN for a run without any)."""
         known = self.successes + self.failures
         return self.successes / known if known else math.nan
+
+    @property
+    def sorted_per_minute(self) -> float | None:
+        """Objects in the bucket per minute of robot cycle time, misses counted as lost time.
+
+        Over the throws with a cycle time; None when no throw has one (an old log).
+        """
+        if not self.cycle_known or self.cycle_s is None:
+            return None
+        return 60.0 * self.cycle_successes / (self.cycle_s * self.cycle_known)
 
 
 def _code_version() -> str:
@@ -258,6 +286,16 @@ def _json_default(x: Any) -> Any:
     if isinstance(x, np.ndarray):
         return x.tolist()
     raise TypeError(f"{type(x).__name__} is not JSON-serialisable")
+
+
+def _cycle_seconds(x: Any) -> float | None:
+    """A cycle time for the log: None stays None; otherwise finite and > 0 (s), or refused."""
+    if x is None:
+        return None
+    v = float(x)
+    if not (math.isfinite(v) and v > 0):
+        raise InvalidInput(f"cycle_s={x!r} s must be finite and > 0")
+    return v
 
 
 def _json_float(x: Any) -> float | None:
@@ -361,15 +399,18 @@ def _lease_holder(fd: int) -> str:
         return "an unknown process"
 
 
-def csv_columns(space: Space, timings: bool = True) -> list[str]:
+def csv_columns(space: Space, timings: bool | str = True) -> list[str]:
     """Header of a CSV export for ``space``: one column per context and action dimension.
 
     Args:
         space: The store's spaces.
-        timings: Include the time-split columns of schema 2 (an export written before them
-            lacks them, and still imports).
+        timings: Include the time-split columns of schema 2 and the cycle time of schema 3
+            (True); ``"no-cycle"``: the schema-2 header; False: the schema-1 header (an
+            export written before those columns lacks them, and still imports).
     """
     fields = _THROW_FIELDS if timings else _V1_FIELDS
+    if timings == "no-cycle":
+        fields = _V2_FIELDS
     return (
         ["seq", "started_at", "finished_at"]
         + [f"context.{n}" for n in space.context.names]
@@ -524,10 +565,10 @@ class Store:
             self._migrate(int(version))
 
     def _migrate(self, version: int) -> None:
-        """Bring a schema-1 log to the current schema (one transaction; idempotent)."""
+        """Bring an older log to the current schema (one transaction; idempotent)."""
         with self._transaction() as db:
             have = {r[1] for r in db.execute("PRAGMA table_info(throws)")}
-            for name, kind in _TIMING_COLUMNS:
+            for name, kind in _TIMING_COLUMNS + _CYCLE_COLUMNS:
                 if name not in have:
                     db.execute(f"ALTER TABLE throws ADD COLUMN {name} {kind}")
             db.execute(
@@ -656,7 +697,9 @@ class Store:
             """
             SELECT r.id, r.started_at, r.code_version, r.space, r.config,
                    COUNT(t.seq), COALESCE(SUM(t.outcome = 1), 0), COALESCE(SUM(t.outcome = 0), 0),
-                   COALESCE(SUM(t.outcome = -1), 0), COALESCE(MAX(t.seq), 0), MAX(t.finished_at)
+                   COALESCE(SUM(t.outcome = -1), 0), COALESCE(MAX(t.seq), 0), MAX(t.finished_at),
+                   AVG(t.cycle_s), COUNT(t.cycle_s),
+                   COALESCE(SUM(t.outcome = 1 AND t.cycle_s IS NOT NULL), 0)
             FROM runs r LEFT JOIN throws t ON t.run_id = r.id
             GROUP BY r.id ORDER BY r.id
             """
@@ -674,6 +717,9 @@ class Store:
                 unknown=int(r[8]),
                 last_seq=int(r[9]),
                 last_at=None if r[10] is None else float(r[10]),
+                cycle_s=None if r[11] is None else float(r[11]),
+                cycle_known=int(r[12]),
+                cycle_successes=int(r[13]),
             )
             for r in rows
         ]
@@ -750,6 +796,7 @@ class Store:
             _json_float(rec.loop_refit_s),
             _json_float(rec.loop_table_s),
             None if rec.backlog is None else int(rec.backlog),
+            _cycle_seconds(rec.cycle_s),
         )
 
     def record(self, rec: ThrowRecord, previous_commit: tuple[int, float] | None = None) -> None:
@@ -852,6 +899,7 @@ class Store:
                 loop_refit_s=r[20],
                 loop_table_s=r[21],
                 backlog=r[22],
+                cycle_s=r[23],
             )
 
     def _select_fields(self) -> str:
@@ -964,6 +1012,7 @@ class Store:
                         for v in (r.robot_s, r.detect_s, r.commit_s, r.loop_refit_s, r.loop_table_s)
                     ]
                     + ["" if r.backlog is None else r.backlog]
+                    + ["" if r.cycle_s is None else repr(r.cycle_s)]
                 )
                 n += 1
         return n
@@ -1042,7 +1091,8 @@ def _read_csv(path: Path, space: Space) -> Iterator[ThrowRecord]:
             raise InvalidInput(f"{path}:1: {exc}") from exc
         except UnicodeDecodeError as exc:
             raise _not_utf8(path, exc) from exc
-        if header != cols and header != csv_columns(space, timings=False):
+        older = (csv_columns(space, timings="no-cycle"), csv_columns(space, timings=False))
+        if header != cols and header not in older:
             raise InvalidInput(f"{path}:1: header {header} does not match this space's {cols}")
         cols = header
         ds, da = space.context.dim, space.action.dim
@@ -1145,5 +1195,6 @@ def _parse_row(val: dict[str, str], ds: int, da: int, space: Space) -> ThrowReco
         refit_s=_number("refit_s", val["refit_s"], optional=True),
         model_n=int(model_n) if model_n else None,
         backlog=int(backlog) if backlog else None,
+        cycle_s=_cycle_seconds(_number("cycle_s", val.get("cycle_s", ""), optional=True)),
         **timing,
     )

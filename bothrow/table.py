@@ -12,8 +12,10 @@ falls back to direct optimisation, so the table never makes a decision worse tha
 at the points it was checked. Where it falls back, the search is seeded with the actions of the
 interval's two nodes, so a decision there is never worse than the basin the table found nearby.
 
-Every acquisition is evaluated the same way, ``acquisition.function(model, contexts, rng)``
-with the contexts it will be evaluated at: expected improvement computes its incumbents there.
+Every acquisition is evaluated the same way, ``acquisition.objective_function(model, contexts,
+rng)`` with the contexts it will be evaluated at (expected improvement computes its incumbents
+there), so a table holds the choices under the controller's objective and checks them in that
+objective's units (objects per second for ``throughput``, log seconds for ``fastest-above``).
 
 Tables are built for one-dimensional contexts (the paper's cell); for a richer context
 :func:`build_table` returns None and decisions are optimised directly.
@@ -204,7 +206,7 @@ def _values(
     rng: np.random.Generator,
 ) -> list[np.ndarray]:
     """The acquisition's value at ``contexts`` (``m x d_s``) for each ``m x d_a`` of ``actions``."""
-    fn = acquisition.function(model, contexts, rng)
+    fn = acquisition.objective_function(model, contexts, rng)
     with torch.no_grad():
         return [fn(torch.cat([contexts, A], 1)[:, None, :]).reshape(-1).numpy() for A in actions]
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
@@ -25,6 +26,9 @@ class Outcome:
         code: ``1`` success, ``0`` failure, ``-1`` unknown.
         reason: A short word saying why, e.g. ``"rim-out"``; empty when the cell cannot tell.
         details: Anything else the cell measured (landing point, rest position, ...).
+        cycle_time: Time from the throw trigger to the robot ready for the next pick, s, as
+            the cell measured or simulated it; None when the cell does not report it (an old
+            robot module, a log written before cycle times were stored).
 
     Example:
         >>> Outcome.SUCCESS == Outcome(1, "rim-in")
@@ -36,6 +40,7 @@ class Outcome:
     code: int
     reason: str = field(default="", compare=False)
     details: Mapping[str, Any] = field(default_factory=dict, compare=False, hash=False)
+    cycle_time: float | None = field(default=None, compare=False)
 
     SUCCESS: ClassVar[Outcome]
     FAILURE: ClassVar[Outcome]
@@ -47,6 +52,15 @@ class Outcome:
 
             raise InvalidInput(f"outcome code {self.code!r} is not one of 1, 0, -1")
         object.__setattr__(self, "details", MappingProxyType(dict(self.details)))
+        c = self.cycle_time
+        if c is not None:
+            from bothrow.errors import InvalidInput
+
+            if isinstance(c, bool) or not isinstance(c, (int, float, np.floating)):
+                raise InvalidInput(f"cycle_time={c!r} is not a number of seconds")
+            if not (math.isfinite(c) and c > 0):
+                raise InvalidInput(f"cycle_time={c!r} s must be finite and > 0")
+            object.__setattr__(self, "cycle_time", float(c))
 
     @property
     def name(self) -> str:

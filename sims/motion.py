@@ -12,7 +12,9 @@ whose peak speed is :math:`2D/T` and peak acceleration :math:`2\pi D/T^2` for a 
 :math:`D = \sqrt{y^2 + z^2}`. The duration is the shortest one that respects both limits,
 :math:`T = \max(2D / v_{max}, \sqrt{2\pi D / a_{max}})`. The gripper *open command* is sent
 at the action's ``t``; the pneumatic gripper really lets go ``delay`` seconds later, and the
-object leaves with the gripper's position and velocity at that instant.
+object leaves with the gripper's position and velocity at that instant. The robot is ready for
+the next pick when it is back at the pick pose (:meth:`ThrowMove.cycle_time`, the law of
+:func:`bothrow.physics.cycle_time`).
 """
 
 from __future__ import annotations
@@ -20,11 +22,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import torch
+
+from bothrow.physics import MOTION_LAWS, cycle_time
 
 __all__ = ["ThrowMove"]
-
-#: Motion laws: name -> (peak-speed factor, peak-acceleration factor) of the normalised path.
-_LAWS = {"cycloidal": (2.0, 2.0 * np.pi), "minimum-jerk": (15.0 / 8.0, 10.0 / np.sqrt(3.0))}
 
 
 @dataclass(frozen=True)
@@ -53,14 +55,34 @@ class ThrowMove:
     profile: str = "cycloidal"
 
     def __post_init__(self) -> None:
-        if self.profile not in _LAWS:
-            raise ValueError(f"profile={self.profile!r} is not one of {', '.join(sorted(_LAWS))}")
+        if self.profile not in MOTION_LAWS:
+            raise ValueError(
+                f"profile={self.profile!r} is not one of {', '.join(sorted(MOTION_LAWS))}"
+            )
 
     def duration(self, y: np.ndarray, z: np.ndarray) -> np.ndarray:
         """Duration of the move for displacements ``y``, ``z`` (m), s."""
         dist = np.hypot(y, z)
-        k_v, k_a = _LAWS[self.profile]
+        k_v, k_a = MOTION_LAWS[self.profile]
         return np.maximum(k_v * dist / self.max_speed, np.sqrt(k_a * dist / self.max_acceleration))
+
+    def cycle_time(
+        self, y: np.ndarray, z: np.ndarray, t: np.ndarray, delay: np.ndarray
+    ) -> np.ndarray:
+        """Time from the trigger to the gripper back at the pick pose, s (broadcasting).
+
+        The shared law :func:`bothrow.physics.cycle_time`: the return move (as long as the
+        outward one) starts when the move has ended and the object has left the gripper.
+
+        Args:
+            y: Horizontal displacement towards the bucket, m.
+            z: Vertical displacement, m.
+            t: Open-command time after the trigger, s.
+            delay: Release delay after the open command, s.
+        """
+        args = (torch.as_tensor(np.asarray(v, dtype=np.float64)) for v in (t, y, z, delay))
+        T = cycle_time(*args, self.max_speed, self.max_acceleration, self.profile, self.latency)
+        return T.numpy()
 
     def state(
         self, s: np.ndarray, y: np.ndarray, z: np.ndarray, tau: np.ndarray

@@ -163,6 +163,14 @@ class ProjectileCell:
         delay = self.config.move.sample_delay(rng, S.shape[0])
         return self._margin(self.landing(S, A, delay)) > 0.0
 
+    def mean_cycle_time(self, A: Any, nodes: int = 65) -> np.ndarray:
+        """Expected cycle time of actions (``n x 3``), averaged over the release delay, s."""
+        A = np.atleast_2d(np.asarray(A, dtype=np.float64))
+        m = self.config.move
+        delays = np.linspace(m.delay_low, m.delay_high, nodes)[None, :]
+        T = m.cycle_time(A[:, 1:2], A[:, 2:3], A[:, 0:1], delays)
+        return np.asarray(T).mean(axis=1)
+
     def success_probability(self, S: Any, A: Any, nodes: int = 65) -> np.ndarray:
         """Exact success probability of actions, integrating the uniform release delay.
 
@@ -186,23 +194,28 @@ class ProjectileCell:
         return _positive_fraction(g)
 
     def throw(self, context: Any, action: Any) -> Outcome:
-        """Throw one object and return its outcome (``direct``, ``short`` or ``long``)."""
+        """Throw one object and return its outcome (``direct``, ``short`` or ``long``).
+
+        The outcome's ``cycle_time`` is the move's (:meth:`sims.motion.ThrowMove.cycle_time`)
+        with the delay this throw drew.
+        """
         s = float(self.space.context.validate(context)[0])
         a = self.space.action.validate(action)
         delay = float(self.config.move.sample_delay(self.rng))
         x = float(self.landing(np.array(s), a, delay))
         c = self.config
         details = {"landing_x": x, "delay": delay}
+        cycle = float(c.move.cycle_time(a[1], a[2], a[0], delay))
         if self._margin(np.array(x)) > 0.0:
             # It comes to rest where it fell, its centre at least 2 cm from the walls.
             rest = float(np.clip(x, c.bucket_near + 0.02, c.bucket_far - 0.02))
             self.bucket.append({"x": rest, "seed": len(self.bucket)})
-            return Outcome(1, "direct", details)
+            return Outcome(1, "direct", details, cycle_time=cycle)
         reason = "short" if x < 0.5 * (c.bucket_near + c.bucket_far) else "long"
         self.missed.append(
             {"x": x, "seed": len(self.missed), "side": -1 if reason == "short" else 1}
         )
-        return Outcome(0, reason, details)
+        return Outcome(0, reason, details, cycle_time=cycle)
 
     def bucket_view(
         self, rng: np.random.Generator | int | None = None, **render: Any

@@ -638,7 +638,8 @@ class RimCell:
             "sim_time": f.steps * f.dt,
             "steps": f.steps,
         }
-        outcome = Outcome(1 if decided else 0, reason, details)
+        cycle = float(self.config.move.cycle_time(y, z, t, draw.delay))
+        outcome = Outcome(1 if decided else 0, reason, details, cycle_time=cycle)
         trace = None
         if record:
             trace = self._trace(

@@ -76,6 +76,7 @@ class BALD(Acquisition):
     """
 
     name = "bald"
+    scale = None
 
     def __init__(self, num_restarts: int = 8, raw_samples: int = 256) -> None:
         super().__init__(num_restarts, raw_samples)

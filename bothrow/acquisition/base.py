@@ -23,6 +23,7 @@ from scipy.stats import qmc
 from torch import Tensor
 
 from bothrow.models.base import SuccessModel
+from bothrow.objectives import Objective, Success
 
 __all__ = [
     "NEIGHBOURS",
@@ -327,10 +328,29 @@ class Acquisition(ABC):
 
     #: L-BFGS-B iteration cap of each search (0: a derivative-free local search).
     maxiter: int = 200
+    #: What :meth:`function` returns: ``"probability"`` (a success probability), ``"latent"``
+    #: (a value on the probit scale: a bound or a posterior draw of ``f``), or None (a value an
+    #: objective does not apply to, such as information).
+    scale: str | None = "probability"
 
     def __init__(self, num_restarts: int = 8, raw_samples: int | None = 256) -> None:
         self.num_restarts = num_restarts
         self.raw_samples = raw_samples
+        #: What the choice maximises (:mod:`bothrow.objectives`); ``success`` by default.
+        self.objective: Objective = Success()
+
+    def set_objective(self, objective: Objective) -> None:
+        """Make every choice of this acquisition maximise ``objective``."""
+        self.objective = objective
+
+    def objective_function(
+        self, model: SuccessModel, contexts: Tensor, rng: np.random.Generator
+    ) -> AcquisitionFunction:
+        """:meth:`function` turned into the objective's value (itself for ``success``).
+
+        What :meth:`choose_many` maximises and the decision table evaluates.
+        """
+        return self.objective.wrap(self.function(model, contexts, rng), self.scale, model)
 
     @abstractmethod
     def function(
@@ -388,7 +408,7 @@ class Acquisition(ABC):
         """
         contexts = contexts.to(torch.float64).reshape(-1, contexts.shape[-1])
         return optimize_actions(
-            self.function(model, contexts, rng),
+            self.objective_function(model, contexts, rng),
             contexts,
             action_dim,
             rng,

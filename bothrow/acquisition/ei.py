@@ -7,11 +7,21 @@ For a probit model the improvement is measured on ``p = Phi(f)``, not on the lat
 .. math:: EI(s, a) = E_{f \sim N(\mu, \sigma^2)}\left[\max(\Phi(f) - p^*(s), 0)\right],
 
 computed by Gauss-Hermite quadrature over the latent marginal (differentiable in ``a``).
+
+Under another objective (:mod:`bothrow.objectives`) the improvement is measured in its units.
+``throughput``: the incumbent is the best mean ``p / T_hat`` at the context and
+``EI = E_f[max(Phi(f) / T_hat - p^*, 0)]``. ``fastest-above`` is the constrained expected
+improvement of Gardner et al. (2014), botorch's ``ConstrainedExpectedImprovement`` for a
+probit constraint: the expected improvement of ``-log T`` over the fastest feasible incumbent
+(the cycle-time GP's posterior), times the probability of feasibility
+``P(Phi(f) >= q) = Phi((mu - Phi^{-1}(q)) / sigma)``; at a context where no action is feasible
+yet the value is the probability of feasibility alone.
 """
 
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import torch
@@ -22,8 +32,15 @@ from torch import Tensor
 from bothrow.acquisition.base import Acquisition, ProbabilityOfSuccess, optimize_actions
 from bothrow.errors import InvalidInput
 from bothrow.models.base import SuccessModel, normal_cdf
+from bothrow.objectives import FastestAbove, Success, Throughput
 
-__all__ = ["ExpectedImprovement", "ProbabilityEI", "expected_probability_improvement"]
+__all__ = [
+    "ConstrainedTimeEI",
+    "ExpectedImprovement",
+    "ProbabilityEI",
+    "ThroughputEI",
+    "expected_probability_improvement",
+]
 
 _GH_X, _GH_W = (
     torch.as_tensor(a, dtype=torch.float64) for a in np.polynomial.hermite.hermgauss(64)
@@ -36,6 +53,14 @@ def expected_probability_improvement(mean: Tensor, std: Tensor, incumbent: Tenso
     p = normal_cdf(f)
     gain = torch.relu(p - incumbent.unsqueeze(-1))
     return gain @ _GH_W / math.sqrt(math.pi)
+
+
+def _incumbent_of(flat: Tensor, contexts: Tensor, incumbents: Tensor) -> Tensor:
+    """Each point's incumbent: that of the nearest listed context (``b``)."""
+    if contexts.shape[0] == 1:
+        return incumbents.expand(flat.shape[0])
+    idx = torch.cdist(flat[:, : contexts.shape[-1]].detach(), contexts).argmin(dim=-1)
+    return incumbents[idx]
 
 
 class ProbabilityEI(AcquisitionFunction):
@@ -60,14 +85,76 @@ class ProbabilityEI(AcquisitionFunction):
     def forward(self, X: Tensor) -> Tensor:
         """Evaluate EI at each of the ``b`` points."""
         flat = X.squeeze(-2)
-        d_s = self.contexts.shape[-1]
-        if self.contexts.shape[0] == 1:
-            best = self.incumbents.expand(flat.shape[0])
-        else:
-            idx = torch.cdist(flat[:, :d_s].detach(), self.contexts).argmin(dim=-1)
-            best = self.incumbents[idx]
+        best = _incumbent_of(flat, self.contexts, self.incumbents)
         mean, std = self.model.latent(flat)  # type: ignore[operator]
         return expected_probability_improvement(mean, std, best)
+
+
+class ThroughputEI(ProbabilityEI):
+    """EI on the throughput ``Phi(f) / T_hat`` at ``X`` (``b x 1 x d``), shape ``b``.
+
+    ``E[max(Phi(f) / T - p^*, 0)] = E[max(Phi(f) - p^* T, 0)] / T`` for the predicted cycle
+    time ``T`` (its uncertainty is left out: the cycle time is measured almost exactly).
+
+    Args:
+        model: A fitted model with uncertainty.
+        cycle: The fitted :class:`~bothrow.models.cycle.CycleTimeModel`.
+        contexts: Contexts in the unit cube, shape ``m x d_s``.
+        incumbents: Best mean throughput at each context, objects/s, shape ``m``.
+    """
+
+    def __init__(
+        self, model: SuccessModel, cycle: Any, contexts: Tensor, incumbents: Tensor
+    ) -> None:
+        super().__init__(model, contexts, incumbents)
+        self.cycle = cycle
+
+    @t_batch_mode_transform(expected_q=1)  # type: ignore[arg-type]
+    def forward(self, X: Tensor) -> Tensor:
+        """Evaluate EI at each of the ``b`` points."""
+        flat = X.squeeze(-2)
+        best = _incumbent_of(flat, self.contexts, self.incumbents)
+        mean, std = self.model.latent(flat)  # type: ignore[operator]
+        T = self.cycle.mean_time(flat)
+        return expected_probability_improvement(mean, std, best * T) / T
+
+
+class ConstrainedTimeEI(ProbabilityEI):
+    """Constrained EI of ``-log T`` with the constraint ``Phi(f) >= q``, shape ``b``.
+
+    Args:
+        model: A fitted model (with uncertainty, or a step-shaped feasibility without).
+        cycle: The fitted :class:`~bothrow.models.cycle.CycleTimeModel`.
+        contexts: Contexts in the unit cube, shape ``m x d_s``.
+        incumbents: ``-log T`` of the fastest feasible action at each context (``-inf`` where
+            none is feasible), shape ``m``.
+        latent_floor: ``Phi^-1(q)``.
+    """
+
+    def __init__(
+        self,
+        model: SuccessModel,
+        cycle: Any,
+        contexts: Tensor,
+        incumbents: Tensor,
+        latent_floor: float,
+    ) -> None:
+        super().__init__(model, contexts, incumbents)
+        self.cycle = cycle
+        self.latent_floor = float(latent_floor)
+
+    @t_batch_mode_transform(expected_q=1)  # type: ignore[arg-type]
+    def forward(self, X: Tensor) -> Tensor:
+        """Evaluate the constrained EI at each of the ``b`` points."""
+        flat = X.squeeze(-2)
+        best = _incumbent_of(flat, self.contexts, self.incumbents)
+        mean, std = self.model.latent(flat)  # type: ignore[operator]
+        feasible = normal_cdf((mean - self.latent_floor) / std.clamp_min(1e-6))
+        log_t, sd = self.cycle.log_time(flat)
+        z = (-log_t - best) / sd
+        pdf = torch.exp(-0.5 * z * z) / math.sqrt(2.0 * math.pi)
+        ei = sd * (z * normal_cdf(z) + pdf)
+        return torch.where(torch.isfinite(best), ei, torch.ones_like(ei)) * feasible
 
 
 class ExpectedImprovement(Acquisition):
@@ -115,3 +202,30 @@ class ExpectedImprovement(Acquisition):
                 f"{model!r}"
             )
         return ProbabilityEI(model, contexts, self.incumbents(model, contexts, action_dim, rng))
+
+    def objective_function(
+        self, model: SuccessModel, contexts: Tensor, rng: np.random.Generator
+    ) -> AcquisitionFunction:
+        """EI in the objective's units: :class:`ThroughputEI` or :class:`ConstrainedTimeEI`.
+
+        The incumbents are the greedy choices under the objective at ``contexts``; under
+        ``success`` (or before cycle times are known) this is :meth:`function`.
+        """
+        objective, cycle = self.objective, getattr(model, "cycle", None)
+        if isinstance(objective, Success) or cycle is None:
+            return self.function(model, contexts, rng)
+        if not isinstance(objective, (Throughput, FastestAbove)):
+            raise InvalidInput(f"expected improvement has no version for {objective!r}")
+        contexts = contexts.to(torch.float64).reshape(-1, contexts.shape[-1])
+        action_dim = int(getattr(model, "dim", 0)) - contexts.shape[-1]
+        greedy = objective.wrap(ProbabilityOfSuccess(model), "probability", model)
+        A = optimize_actions(greedy, contexts, action_dim, rng, self.num_restarts, self.raw_samples)
+        X = torch.cat([contexts, A], dim=-1)
+        with torch.no_grad():
+            if isinstance(objective, FastestAbove):
+                ok = model.probability(X) >= objective.floor
+                none = torch.full(ok.shape, -math.inf, dtype=X.dtype)
+                inc = torch.where(ok, -cycle.log_time(X)[0], none)
+                return ConstrainedTimeEI(model, cycle, contexts, inc, objective.latent_floor)
+            inc = greedy(X.unsqueeze(-2))
+        return ThroughputEI(model, cycle, contexts, inc)

@@ -10,6 +10,7 @@ from torch import Tensor
 from bothrow.acquisition.base import Acquisition, ProbabilityOfSuccess
 from bothrow.errors import InvalidInput
 from bothrow.models.base import SuccessModel
+from bothrow.objectives import Objective
 
 __all__ = ["EpsilonGreedy", "Greedy"]
 
@@ -53,11 +54,27 @@ class EpsilonGreedy(Acquisition):
         self.inner = inner or Greedy()
         super().__init__(self.inner.num_restarts, self.inner.raw_samples)
 
+    @property
+    def scale(self) -> str | None:  # type: ignore[override]
+        """The inner acquisition's scale."""
+        return self.inner.scale
+
+    def set_objective(self, objective: Objective) -> None:
+        """Make this acquisition's and its inner acquisition's choices maximise ``objective``."""
+        self.objective = objective
+        self.inner.set_objective(objective)
+
     def function(
         self, model: SuccessModel, contexts: Tensor, rng: np.random.Generator
     ) -> AcquisitionFunction:
         """The inner acquisition's function (used when exploiting)."""
         return self.inner.function(model, contexts, rng)
+
+    def objective_function(
+        self, model: SuccessModel, contexts: Tensor, rng: np.random.Generator
+    ) -> AcquisitionFunction:
+        """The inner acquisition's objective function (used when exploiting)."""
+        return self.inner.objective_function(model, contexts, rng)
 
     def choose(
         self,

@@ -64,6 +64,7 @@ class ThompsonSampling(Acquisition):
 
     name = "thompson"
     deterministic = False
+    scale = "latent"
 
     def __init__(
         self, num_restarts: int = 8, raw_samples: int = 256, num_features: int = 512

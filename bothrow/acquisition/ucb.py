@@ -46,6 +46,7 @@ class UpperConfidenceBound(Acquisition):
     """
 
     name = "ucb"
+    scale = "latent"
 
     def __init__(self, kappa: float = 1.0, num_restarts: int = 8, raw_samples: int = 256) -> None:
         if not float(kappa) >= 0.0:

@@ -31,7 +31,7 @@ import numpy as np
 from bothrow.cell import rapid
 from bothrow.cell._net import LineSocket, check_port, is_loopback
 from bothrow.cell.conveyor import format_message
-from bothrow.cell.protocol import PROTOCOL_VERSION
+from bothrow.cell.protocol import MIN_PROTOCOL_VERSION, PROTOCOL_VERSION, format_number
 from bothrow.errors import InvalidInput, ProtocolError
 from bothrow.space import Space, paper_space
 from bothrow.types import Outcome
@@ -167,6 +167,11 @@ class Emulator:
             calibrated with zones on those strips.
         allow_remote: Permit a non-loopback ``host``.
         name: The robot name sent in the handshake.
+        protocol: The newest protocol version the emulated module speaks (it speaks every
+            version from :data:`~bothrow.cell.protocol.MIN_PROTOCOL_VERSION` up to it): 2, the
+            shipped module, whose ``DONE`` carries the simulated cycle time (the simulator's
+            outcome's ``cycle_time``; ``move_time`` for a simulator without one), or 1, a module
+            that predates cycle times.
     """
 
     def __init__(
@@ -192,6 +197,7 @@ class Emulator:
         apron: float = 0.0,
         allow_remote: bool = False,
         name: str = "bothrow-emulator",
+        protocol: int = PROTOCOL_VERSION,
     ) -> None:
         if not is_loopback(host) and not allow_remote:
             raise InvalidInput(
@@ -209,6 +215,11 @@ class Emulator:
         ):
             if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= lo):
                 raise InvalidInput(f"{what}={v!r} must be a number >= {lo}")
+        if protocol not in range(MIN_PROTOCOL_VERSION, PROTOCOL_VERSION + 1):
+            raise InvalidInput(
+                f"protocol={protocol!r} is not a version in "
+                f"{MIN_PROTOCOL_VERSION}..{PROTOCOL_VERSION}"
+            )
         if not (isinstance(move_time, (int, float)) and 0 <= move_time <= 60):
             raise InvalidInput(f"move_time={move_time!r} must be in [0, 60] s")
         if not (isinstance(drift, (int, float)) and 0 <= drift < 1):
@@ -254,6 +265,7 @@ class Emulator:
         self.throw_timeout = float(throw_timeout)
         self.empty_every = empty_every
         self.name = name
+        self.protocol = int(protocol)
         #: Robot sessions accepted, and throws aborted by the throw time-out.
         self.sessions = 0
         self.aborted = 0
@@ -446,6 +458,7 @@ class Emulator:
         """Serve one client as ``BothrowThrow.mod``'s ``Serve`` does, reply for reply."""
         lines = _ModuleLines(conn, rapid.MAX_LINE, self.idle_timeout, self._stop)
         greeted = False
+        version = self.protocol
         dim = self.limits.context.dim + self.limits.action.dim
         while not self._stop.is_set():
             try:
@@ -466,11 +479,12 @@ class Emulator:
                 token = _int_field(fields[1], 0)
                 self._send(conn, "ERR bad-request" if token is None else f"PONG {token}")
             elif kind == "HELLO" and n == 2:
-                if _int_field(fields[1], 0) != PROTOCOL_VERSION:
+                asked = _int_field(fields[1], 0)
+                if asked is None or not MIN_PROTOCOL_VERSION <= asked <= self.protocol:
                     self._send(conn, "ERR unsupported-version")
                     return
-                greeted = True
-                self._send(conn, f"HELLO {PROTOCOL_VERSION} {self.name}")
+                greeted, version = True, asked
+                self._send(conn, f"HELLO {asked} {self.name}")
             elif kind == "THROW" and not greeted:
                 self._send(conn, "ERR no-hello")
             elif kind == "THROW" and n == 2 + dim and _int_field(fields[1], 1) is not None:
@@ -478,7 +492,7 @@ class Emulator:
                 why, values = self._check_throw(fields[2:])
                 if why is not None:
                     self._send(conn, f"NAK {seq} {why}")
-                elif not self._throw(conn, seq, values):
+                elif not self._throw(conn, seq, values, version):
                     return
             else:
                 self._send(conn, "ERR bad-request")
@@ -505,7 +519,9 @@ class Emulator:
             return "cell-data", ()
         return None, tuple(values)
 
-    def _throw(self, conn: socket.socket, seq: int, values: tuple[float, ...]) -> bool:
+    def _throw(
+        self, conn: socket.socket, seq: int, values: tuple[float, ...], version: int
+    ) -> bool:
         """Serve one checked THROW; returns False when the connection is to be dropped."""
         f = self.faults
         if f.nak and self._fault_rng.random() < f.nak:
@@ -551,7 +567,11 @@ class Emulator:
             return False
         self._stop.wait(self.move_time)
         if not garbage:
-            self._send(conn, f"DONE {seq}")
+            if version >= 2:
+                cycle = getattr(outcome, "cycle_time", None) or self.move_time
+                self._send(conn, f"DONE {seq} {format_number(cycle)}")
+            else:
+                self._send(conn, f"DONE {seq}")
         return True
 
     def empty_bucket(self) -> None:

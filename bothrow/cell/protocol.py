@@ -12,8 +12,15 @@ Client to robot (:class:`Request`)::
     HELLO <version>                       -> HELLO <version> <name>  |  ERR <reason>
     PING <token>                          -> PONG <token>
     THROW <seq> <s> <t> <y> <z>           -> ACK <seq>  |  NAK <seq> <reason>
-                                             then DONE <seq>  |  FAIL <seq> <reason>
+                                             then DONE <seq> <cycle_s>  |  FAIL <seq> <reason>
     BYE                                   -> (the robot closes the connection)
+
+Versions: the client asks for the newest it speaks (:data:`PROTOCOL_VERSION`, 2); a module
+that speaks it answers ``HELLO 2 <name>``, one that does not answers ``ERR
+unsupported-version`` and closes, and the client then connects again with ``HELLO 1``. In
+version 2 ``DONE`` carries the throw's cycle time measured by the robot's clock, from the
+trigger to the robot ready for the next pick, s; in version 1 ``DONE <seq>`` carries nothing
+(no cycle time is logged, rather than a guess).
 
 A line the robot cannot parse is answered ``ERR <reason>``. Both parsers raise
 :class:`~bothrow.errors.ProtocolError` on anything malformed and never anything else.
@@ -32,6 +39,7 @@ from bothrow.errors import ProtocolError
 __all__ = [
     "MAX_LINE",
     "MAX_SEQ",
+    "MIN_PROTOCOL_VERSION",
     "PROTOCOL_VERSION",
     "Reply",
     "Request",
@@ -40,8 +48,10 @@ __all__ = [
     "parse_request",
 ]
 
-#: Version spoken by this client and the shipped RAPID module.
+#: Newest version spoken by this client and the shipped RAPID module.
 PROTOCOL_VERSION = rapid.PROTOCOL_VERSION
+#: Oldest version they still speak.
+MIN_PROTOCOL_VERSION = rapid.MIN_PROTOCOL_VERSION
 #: Longest line, newline excluded (RAPID strings hold 80 characters).
 MAX_LINE = rapid.MAX_LINE
 #: Largest sequence number (integers up to 2**23 are exact in RAPID's ``num``).
@@ -99,11 +109,13 @@ class Reply:
         kind: One of ``HELLO``, ``PONG``, ``ACK``, ``NAK``, ``DONE``, ``FAIL``, ``ERR``.
         seq: Sequence number (ACK/NAK/DONE/FAIL), token (PONG), version (HELLO); 0 for ERR.
         text: The reason (NAK/FAIL/ERR) or the robot's name (HELLO).
+        value: DONE only (protocol 2): the throw's cycle time, s; None in protocol 1.
     """
 
     kind: str
     seq: int = 0
     text: str = ""
+    value: float | None = None
 
     def line(self) -> str:
         """The message as one line, newline included.
@@ -121,6 +133,10 @@ class Reply:
             head = f"{self.kind} {_check_seq(self.seq)}"
         else:
             head = f"{self.kind} {_check_int(self.seq)}"
+        if self.value is not None:
+            if self.kind != "DONE":
+                raise ProtocolError(f"{self.kind} carries no value, got {self.value!r}")
+            return _finish(f"{head} {format_number(self.value)}")
         return _finish(f"{head} {self.text}" if self.kind in ("NAK", "FAIL", "HELLO") else head)
 
 
@@ -242,12 +258,16 @@ def parse_reply(line: str | bytes) -> Reply:
 
     Example:
         >>> parse_reply("NAK 7 bounds t\n")
-        Reply(kind='NAK', seq=7, text='bounds t')
+        Reply(kind='NAK', seq=7, text='bounds t', value=None)
+        >>> parse_reply("DONE 7 0.412000").value
+        0.412
     """
     parts = _split(line)
     kind, args = parts[0], parts[1:]
     if kind in ("ACK", "DONE") and len(args) == 1:
         return Reply(kind, _seq_field(args[0], parts))
+    if kind == "DONE" and len(args) == 2:
+        return Reply(kind, _seq_field(args[0], parts), value=_number_field(args[1], parts))
     if kind == "PONG" and len(args) == 1:
         return Reply(kind, _int_field(args[0], parts, "token"))
     if kind in ("NAK", "FAIL") and len(args) >= 2:

@@ -111,15 +111,16 @@ class RealCell:
             before, details["camera_error"] = None, str(exc)
         report = self.robot.throw(s[0] if s.shape == (1,) else s, a)
         details.update(seq=report.seq, ack_s=report.ack_seconds, done_s=report.done_seconds)
+        cycle = getattr(report, "cycle_seconds", None)
         time.sleep(self.settle)
         if before is None:
-            return Outcome(-1, "camera", details)
+            return Outcome(-1, "camera", details, cycle_time=cycle)
         try:
             after = self.camera.frames(cfg.after_frames)
         except CameraError as exc:
             log.warning("no frames after throw %d: %s", report.seq, exc)
             details["camera_error"] = str(exc)
-            return Outcome(-1, "camera", details)
+            return Outcome(-1, "camera", details, cycle_time=cycle)
         evidence = None
         if self.evidence_dir is not None:
             evidence = self.evidence_dir / f"throw-{report.seq:07d}.png"
@@ -131,11 +132,11 @@ class RealCell:
             # cannot be written.
             log.warning("detector failed on throw %d: %s", report.seq, exc)
             details["detector_error"] = f"{type(exc).__name__}: {exc}"
-            return Outcome(-1, "detector", details)
+            return Outcome(-1, "detector", details, cycle_time=cycle)
         details.update(area=det.area, blobs=det.blobs, evidence=det.evidence)
         if det.zone_areas:
             details["zone_areas"] = dict(det.zone_areas)
-        return Outcome(1 if det.present else 0, det.reason or "camera", details)
+        return Outcome(1 if det.present else 0, det.reason or "camera", details, cycle_time=cycle)
 
     def close(self) -> None:
         """Close the robot link, the camera and the feed."""

@@ -8,6 +8,12 @@ acknowledged (``ACK``) and completed (``DONE``) it; anything else raises a
 Every error raised once a ``THROW`` line was sent names the throw's sequence number (``seq``)
 and says whether the robot may have thrown: it did not after a ``NAK`` (``executed = False``);
 after anything else nobody knows (``executed = None``), and the message says so.
+
+The client asks for protocol version 2, in which ``DONE`` carries the cycle time the robot's
+clock measured (:attr:`ThrowReport.cycle_seconds`); a module that speaks only version 1 refuses
+the greeting and closes, and the client connects again speaking version 1 (its throws then have
+no cycle time). A cycle time that is not a positive number is logged as missing, with a
+warning: the throw itself was done and is reported.
 """
 
 from __future__ import annotations
@@ -25,6 +31,7 @@ from bothrow.cell import rapid
 from bothrow.cell._net import LineSocket, check_port
 from bothrow.cell.protocol import (
     MAX_SEQ,
+    MIN_PROTOCOL_VERSION,
     PROTOCOL_VERSION,
     Reply,
     Request,
@@ -114,12 +121,15 @@ class ThrowReport:
         values: The values the robot received (context then action), SI units.
         ack_seconds: Time from sending to ``ACK``, s.
         done_seconds: Time from sending to ``DONE``, s.
+        cycle_seconds: The cycle time the robot measured (trigger to ready for the next
+            pick), s; None under protocol version 1.
     """
 
     seq: int
     values: tuple[float, ...]
     ack_seconds: float
     done_seconds: float
+    cycle_seconds: float | None = None
 
 
 @runtime_checkable
@@ -207,6 +217,8 @@ class AbbRobot:
         self.heartbeat = float(heartbeat)
         self.keepalive = bool(keepalive)
         self.robot_name: str | None = None
+        #: Protocol version of the open connection (None before the first).
+        self.protocol_version: int | None = None
         self._link: LineSocket | None = None
         # One exchange on the link at a time: a throw, a ping, or the keep-alive's ping.
         self._lock = threading.RLock()
@@ -254,22 +266,34 @@ class AbbRobot:
         )
 
     def _open(self) -> None:
-        sock = socket.create_connection((self.host, self.port), timeout=self.connect_timeout)
-        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        link = LineSocket(sock)
-        try:
-            link.send(Request("HELLO", PROTOCOL_VERSION).line(), self.connect_timeout)
-            reply = parse_reply(link.readline(self.connect_timeout))
-        except BaseException:
+        # Newest version first: an older module answers ERR unsupported-version and closes.
+        for version in range(PROTOCOL_VERSION, MIN_PROTOCOL_VERSION - 1, -1):
+            sock = socket.create_connection((self.host, self.port), timeout=self.connect_timeout)
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            link = LineSocket(sock)
+            try:
+                link.send(Request("HELLO", version).line(), self.connect_timeout)
+                reply = parse_reply(link.readline(self.connect_timeout))
+            except BaseException:
+                link.close()
+                raise
+            if reply.kind == "HELLO" and reply.seq == version:
+                break
             link.close()
-            raise
-        if reply.kind != "HELLO" or reply.seq != PROTOCOL_VERSION:
-            link.close()
+            if reply.kind == "ERR" and reply.text == "unsupported-version":
+                log.info("robot at %s:%d does not speak protocol %d", self.host, self.port, version)
+                continue
             raise ProtocolError(
                 f"robot at {self.host}:{self.port} answered {reply.line().strip()!r} to "
-                f"HELLO {PROTOCOL_VERSION}: protocol version {PROTOCOL_VERSION} not supported"
+                f"HELLO {version}: protocol version {version} not supported"
+            )
+        else:
+            raise ProtocolError(
+                f"robot at {self.host}:{self.port} speaks none of the protocol versions "
+                f"{MIN_PROTOCOL_VERSION}..{PROTOCOL_VERSION}"
             )
         self.robot_name = reply.text
+        self.protocol_version = version
         self._link = link
         self._last_io = time.monotonic()
         log.info("connected to robot %r at %s:%d", reply.text, self.host, self.port)
@@ -439,7 +463,11 @@ class AbbRobot:
                 + _MAY_HAVE_THROWN,
                 seq,
             )
-        return ThrowReport(seq, probe.values, t_ack, time.monotonic() - t0)
+        cycle = done.value
+        if cycle is not None and not cycle > 0:
+            log.warning("throw %d: robot reported cycle time %r s; logged as missing", seq, cycle)
+            cycle = None
+        return ThrowReport(seq, probe.values, t_ack, time.monotonic() - t0, cycle)
 
     def _expect(self, seq: int, kinds: tuple[str, ...], timeout: float, what: str) -> Reply:
         deadline = time.monotonic() + timeout

@@ -48,6 +48,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="seconds a throw may take before FAIL timeout (default "
         f"{rapid.THROW_TIMEOUT:g}, the module's THROW_TIMEOUT)",
     )
+    p.add_argument(
+        "--protocol",
+        type=int,
+        default=None,
+        help="newest robot protocol version to speak (2: DONE carries the cycle time; 1: an "
+        "older module without it)",
+    )
     p.add_argument("--noise", type=float, default=2.0, help="camera noise, grey levels")
     p.add_argument("--drift", type=float, default=0.03, help="lighting drift amplitude (gain)")
     p.add_argument(
@@ -92,6 +99,7 @@ def _run(args: argparse.Namespace) -> int:
         idle_timeout=rapid.IDLE_TIMEOUT if args.idle_timeout is None else args.idle_timeout,
         throw_timeout=rapid.THROW_TIMEOUT if args.throw_timeout is None else args.throw_timeout,
         allow_remote=args.allow_remote,
+        protocol=rapid.PROTOCOL_VERSION if args.protocol is None else args.protocol,
     )
     try:
         emu.start()

@@ -65,6 +65,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--detector", default=None, help="camera calibration file for a real cell (default none)"
     )
     add_preset_argument(p, f"{DEFAULT_PRESET}; a resumed run keeps its own")
+    p.add_argument(
+        "--space",
+        default=None,
+        help="a simulator's action box: paper (default) or wide (see bothrow.space.SPACES)",
+    )
     p.add_argument("--store", default="throws.db", help="throw log (SQLite file)")
     p.add_argument("--throws", type=int, default=None, help="length of the run (default: forever)")
     p.add_argument("--resume", action="store_true", help="continue the store's latest run")
@@ -183,6 +188,7 @@ def _config(args: argparse.Namespace, preset: str) -> dict[str, Any]:
         "conveyor": args.conveyor,
         "detector": args.detector,
         "preset": preset,
+        "space": args.space,
         "seed": args.seed,
         "throws": args.throws,
         "refit_every": args.refit_every,
@@ -271,7 +277,7 @@ def _run(args: argparse.Namespace) -> int:
     from bothrow.controller import Controller
     from bothrow.errors import InvalidInput, StoreError
     from bothrow.loop import Paced, interrupt_after_throw, run
-    from bothrow.space import paper_space
+    from bothrow.space import named_space, paper_space
     from bothrow.store import Store
 
     if args.throws is not None and args.throws < 0:
@@ -280,6 +286,8 @@ def _run(args: argparse.Namespace) -> int:
         from bothrow.dashboard.process import check_bind
 
         check_bind(args.dashboard, args.dashboard_allow_remote)
+    if args.space is not None:
+        named_space(args.space)  # an unknown name is a usage error before anything opens
     if args.resume:
         store = existing_store(args.store)
         try:
@@ -326,6 +334,7 @@ def _run(args: argparse.Namespace) -> int:
             conveyor=config.get("conveyor"),
             detector=config.get("detector"),
             evidence_dir=config.get("evidence"),
+            space=named_space(config["space"]) if config.get("space") else None,
         )
     except BaseException:
         if store is not None:

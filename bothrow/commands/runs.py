@@ -3,7 +3,10 @@
 Each run's line ends with where its time per throw went: the mean ms per throw of the decision,
 the robot, the detection, the store commit, the loop's refit time (synchronous fits and waits at
 the staleness bound) and its table builds, then the refit backlog (mean/max known outcomes the
-deciding model lacked) and the number of throws that waited for a refit.
+deciding model lacked) and the number of throws that waited for a refit. Where the cell reports
+each throw's cycle time (trigger to ready for the next pick), the line shows the mean cycle time
+and the objects sorted per minute of cycle time (misses count as lost time), over the run and
+over its last ``--last`` throws; a run logged without cycle times shows ``-`` there.
 
 Examples::
 
@@ -76,12 +79,30 @@ def _split(recs: list[Any]) -> dict[str, Any]:
     return out
 
 
+def _cycle(recs: list[Any], last: int) -> dict[str, Any]:
+    """Mean cycle time (ms) and sorted objects per minute, over the run and its last throws."""
+
+    def rate(rs: list[Any]) -> float | None:
+        timed = [r for r in rs if r.cycle_s is not None]
+        total = sum(r.cycle_s for r in timed)
+        return 60.0 * sum(r.outcome == 1 for r in timed) / total if timed else None
+
+    cycles = [r.cycle_s for r in recs if r.cycle_s is not None]
+    return {
+        "cycle_ms_mean": 1e3 * sum(cycles) / len(cycles) if cycles else None,
+        "sorted_per_min": rate(recs),
+        f"sorted_per_min_last_{last}": rate(recs[-last:]),
+    }
+
+
 def run_figures(store: Any, info: Any, last: int = 100) -> dict[str, Any]:
     """Figures of one run: counts, success rates (all and last ``last``), timings.
 
     The time split (``*_ms_mean``: mean ms per throw of each phase, over the throws that logged
     it; ``backlog_mean``/``backlog_max``; ``refit_waits``, the throws whose decision waited for
-    a refit) is None for a run logged before the time split existed.
+    a refit) is None for a run logged before the time split existed; the cycle figures
+    (``cycle_ms_mean``, ``sorted_per_min`` and its ``last`` window: successes per minute of
+    cycle time over the throws that logged one) are None for a run logged without cycle times.
 
     Args:
         store: An open :class:`~bothrow.store.Store`.
@@ -119,6 +140,7 @@ def run_figures(store: Any, info: Any, last: int = 100) -> dict[str, Any]:
         "decision_ms_p99": None if not decisions else 1e3 * (q(decisions, 99) or 0.0),
         "refit_s_max": max(refits) if refits else None,
         **_split(recs),
+        **_cycle(recs, last),
         "code_version": info.code_version,
     }
 
@@ -164,7 +186,8 @@ def _run(args: argparse.Namespace) -> int:
         return 0
     last = f"last {args.last}"
     head = ["run", "started (UTC)", "cell", "preset", "throws", "misses", "unknown"]
-    head += ["success", last, "decision p50/p99 ms"]
+    head += ["success", last, "cycle ms", "sorted/min", f"sorted/min {last}"]
+    head += ["decision p50/p99 ms"]
     head += [f"{name} ms" for name, _ in SPLIT] + ["backlog mean/max", "waits"]
     table = [head]
     for r in rows:
@@ -184,6 +207,9 @@ def _run(args: argparse.Namespace) -> int:
                 str(r["unknown"]),
                 _fmt(r["success_rate"], pct=True),
                 _fmt(r[f"success_rate_last_{args.last}"], pct=True),
+                _fmt(r["cycle_ms_mean"]),
+                _fmt(r["sorted_per_min"]),
+                _fmt(r[f"sorted_per_min_last_{args.last}"]),
                 dec,
             ]
             + _time_cells(r)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
+from typing import Any
 
 import torch
 from torch import Tensor
@@ -42,6 +43,9 @@ class SuccessModel(ABC):
     name: str = "model"
     #: Whether :meth:`interval` and :meth:`latent` carry posterior uncertainty.
     has_uncertainty: bool = False
+    #: The cycle-time model fitted alongside (a :class:`~bothrow.models.cycle.CycleTimeModel`,
+    #: set by the controller under an objective that needs it), or None.
+    cycle: Any = None
 
     @property
     @abstractmethod

@@ -251,7 +251,7 @@ def test_malformed_csv_structure(db, tmp_path):
     with Store(db, space=paper_space()) as st:
         run = st.start_run({})
         header = csv_columns(paper_space())
-        _write(tmp_path / "h.csv", header[:-1], [])
+        _write(tmp_path / "h.csv", header[:-2], [])
         with pytest.raises(InvalidInput, match="h.csv:1: header"):
             st.import_csv(tmp_path / "h.csv")
         _write(tmp_path / "f.csv", header, [["1", "0", "0"]])
@@ -318,21 +318,24 @@ def test_a_schema_1_log_is_migrated_and_keeps_its_throws(tmp_path):
     con.close()
 
 
-def test_an_export_without_the_time_split_still_imports(tmp_path):
+@pytest.mark.parametrize("older", [False, "no-cycle"], ids=["schema-1", "schema-2"])
+def test_an_export_written_before_newer_columns_still_imports(tmp_path, older):
     with Store(tmp_path / "a.db", space=paper_space()) as st:
         run = st.start_run({})
-        st.record(_rec(run, 1, robot_s=0.5, backlog=2))
+        st.record(_rec(run, 1, robot_s=0.5, backlog=2, cycle_s=0.35))
         st.export_csv(run, tmp_path / "new.csv")
         with open(tmp_path / "new.csv", newline="") as fh:
             rows = list(csv.reader(fh))
         assert rows[0] == csv_columns(paper_space())
-        old = csv_columns(paper_space(), timings=False)
+        old = csv_columns(paper_space(), timings=older)
         with open(tmp_path / "old.csv", "w", newline="") as fh:
             csv.writer(fh).writerows([old, rows[1][: len(old)]])
         new_run = st.import_csv(tmp_path / "new.csv")
         old_run = st.import_csv(tmp_path / "old.csv")
-        assert st.throws(new_run)[0].backlog == 2 and st.throws(new_run)[0].robot_s == 0.5
-        assert st.throws(old_run)[0].backlog is None and st.throws(old_run)[0].outcome == 1
+        (new,), (back,) = st.throws(new_run), st.throws(old_run)
+        assert (new.backlog, new.robot_s, new.cycle_s) == (2, 0.5, 0.35)
+        assert back.outcome == 1 and back.cycle_s is None
+        assert back.robot_s == (0.5 if older else None)
 
 
 def test_warm_start_gives_a_side_using_model_the_miss_sides(db):
@@ -512,3 +515,43 @@ def test_drift_detections_are_read_defensively(db):
         assert st.drift_detections(run) == [
             {"run_id": run, "seq": 40, "kind": "step", "evidence": {"llr": 7.5}}
         ]
+
+
+def _as_schema_2(db):
+    """Rewrite a log as one of schema 2 (no cycle-time column)."""
+    con = sqlite3.connect(db)
+    con.execute("ALTER TABLE throws DROP COLUMN cycle_s")
+    con.execute("UPDATE meta SET value = '2' WHERE key = 'schema_version'")
+    con.commit()
+    con.close()
+
+
+def test_a_schema_2_log_loads_and_shows_no_cycle_times(tmp_path):
+    db = tmp_path / "old.db"
+    with Store(db, space=paper_space()) as st:
+        run = st.start_run({"cell": "old"})
+        st.record(_rec(run, 1, robot_s=0.5))
+    _as_schema_2(db)
+    with Store(db) as st:
+        (old,) = st.throws(run)
+        assert old.cycle_s is None and old.result.cycle_time is None and old.robot_s == 0.5
+        info = st.run(run)
+        assert info.cycle_s is None and info.sorted_per_minute is None
+        st.record(_rec(run, 2, cycle_s=0.4))
+        st.record(_rec(run, 3, outcome=0, cycle_s=0.6))
+        assert [r.cycle_s for r in st.throws(run)] == [None, 0.4, 0.6]
+        info = st.run(run)
+        # Over the two timed throws only: one success in 1.0 s of cycle time.
+        assert info.cycle_known == 2 and info.sorted_per_minute == pytest.approx(60.0)
+    con = sqlite3.connect(db)
+    assert con.execute("SELECT value FROM meta WHERE key='schema_version'").fetchone() == ("3",)
+    con.close()
+
+
+@pytest.mark.parametrize("bad", [0.0, -0.1, float("nan"), float("inf")])
+def test_a_bad_cycle_time_is_refused_and_nothing_is_stored(db, bad):
+    with Store(db, space=paper_space()) as st:
+        run = st.start_run({})
+        with pytest.raises(InvalidInput, match="cycle_s"):
+            st.record(_rec(run, 1, cycle_s=bad))
+        assert st.n_throws(run) == 0

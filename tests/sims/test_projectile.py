@@ -131,3 +131,43 @@ def test_cells_drawn_from_a_description_are_in_its_priors_and_seeded():
     )
     assert odd.move.profile == "minimum-jerk"
     assert 0.13 <= 0.5 * (odd.move.delay_low + odd.move.delay_high) <= 0.14
+
+
+def test_every_throw_carries_the_motion_laws_cycle_time():
+    import torch
+
+    from bothrow.physics import cycle_time
+
+    cell = ProjectileCell(seed=4)
+    a = np.array([0.08, 0.07, 0.06])
+    r = cell.throw(0.0, a)
+    m = cell.config.move
+    expected = cycle_time(
+        *(torch.tensor(v) for v in (a[0], a[1], a[2], r.details["delay"])),
+        m.max_speed,
+        m.max_acceleration,
+        m.profile,
+        m.latency,
+    )
+    assert r.cycle_time == pytest.approx(float(expected), abs=1e-12)
+    # A throw releases during the move: its cycle is the latency and the move out and back.
+    T = float(m.duration(np.array(a[1]), np.array(a[2])))
+    assert r.cycle_time == pytest.approx(m.latency + 2 * T, abs=1e-12)
+
+
+def test_the_wide_box_expresses_pick_and_place():
+    from bothrow.space import wide_space
+
+    cell = ProjectileCell(seed=0, space=wide_space())
+    m = cell.config.move
+    for s in (-0.2, 0.0, 0.2):
+        y, z = 0.325 - s, 0.04
+        T = float(m.duration(np.array(y), np.array(z)))
+        a = [m.latency + T, y, z]  # open when the carry stops: a drop over the bucket
+        assert cell.success_probability(s, a)[0] == 1.0
+        r = cell.throw(s, a)
+        assert r.succeeded and r.cycle_time == pytest.approx(
+            m.latency + T + r.details["delay"] + T, abs=1e-12
+        )
+        # Slower than the paper's throws.
+        assert r.cycle_time > cell.mean_cycle_time([[0.11, 0.10, 0.09]])[0]

@@ -1,14 +1,17 @@
 MODULE BothrowThrow
   !***********************************************************************************
   ! bothrow throw server for ABB IRC5 controllers (RobotWare 6, option 616-1 PC Interface
-  ! / Socket Messaging), protocol version 1. See docs/real-cell/protocol.md and rapid.md.
+  ! / Socket Messaging), protocol versions 1 and 2. See docs/real-cell/protocol.md and rapid.md.
   !
   ! One client at a time, one throw at a time:
   !   HELLO <version>            -> HELLO <version> <name>   | ERR unsupported-version
   !   PING <token>               -> PONG <token>
   !   THROW <seq> <s> <t> <y> <z> -> ACK <seq> | NAK <seq> <reason>,
-  !                                 then DONE <seq> | FAIL <seq> <reason>
+  !                                 then DONE <seq> <cycle_s> | FAIL <seq> <reason>
   !   BYE                        -> connection closed
+  ! Version 2 (the client's HELLO says which) reports in DONE the throw's cycle time, from
+  ! the trigger to the robot back above the pick pose, ready for the next pick, measured with
+  ! a clock; version 1 sends DONE <seq> alone.
   ! A THROW before HELLO is answered ERR no-hello, a line over MAX_LINE characters
   ! ERR line-too-long (its rest is discarded up to the next newline), anything else
   ! ERR bad-request. Units on the wire are SI (m, s); RAPID positions are mm.
@@ -21,7 +24,8 @@ MODULE BothrowThrow
   ! This module has not run on a real IRC5 or in RobotStudio: see docs/real-cell/rapid.md.
   !***********************************************************************************
 
-  CONST num PROTOCOL_VERSION := 1;
+  CONST num PROTOCOL_VERSION := 2;
+  CONST num MIN_PROTOCOL_VERSION := 1;
   CONST string ROBOT_NAME := "bothrow-rapid-IRB340";
   ! The controller's address on the cell network and the throw server's port.
   CONST string SERVER_IP := "192.168.125.1";
@@ -78,6 +82,10 @@ MODULE BothrowThrow
   VAR bool listening := FALSE;
   VAR bool accepted := FALSE;
   VAR bool greeted := FALSE;
+  ! The version the client greeted with.
+  VAR num version := 1;
+  ! Times a throw from the start of its move to the robot ready for the next pick.
+  VAR clock clkCycle;
   ! Received text not yet split into lines, the start of a line whose newline has not come,
   ! and whether the rest of an over-long line is being discarded.
   VAR string pending := "";
@@ -156,6 +164,7 @@ MODULE BothrowThrow
     VAR num seq;
     VAR num vals{4};
     VAR string reason;
+    VAR num cycle;
     WHILE TRUE DO
       ReadLine;
       kind := Field(line, 1);
@@ -171,9 +180,10 @@ MODULE BothrowThrow
           Send "ERR bad-request";
         ENDIF
       ELSEIF kind = "HELLO" AND n = 2 THEN
-        IF IntField(line, 2, 0, seq) AND seq = PROTOCOL_VERSION THEN
+        IF IntField(line, 2, 0, seq) AND seq >= MIN_PROTOCOL_VERSION AND seq <= PROTOCOL_VERSION THEN
           greeted := TRUE;
-          Send "HELLO " + NumToStr(PROTOCOL_VERSION, 0) + " " + ROBOT_NAME;
+          version := seq;
+          Send "HELLO " + NumToStr(version, 0) + " " + ROBOT_NAME;
         ELSE
           Send "ERR unsupported-version";
           RETURN;
@@ -187,8 +197,10 @@ MODULE BothrowThrow
           Send "NAK " + NumToStr(seq, 0) + " " + reason;
         ELSE
           Send "ACK " + NumToStr(seq, 0);
-          DoThrow vals{1}, vals{2}, vals{3}, vals{4}, reason;
-          IF reason = "" THEN
+          DoThrow vals{1}, vals{2}, vals{3}, vals{4}, reason, cycle;
+          IF reason = "" AND version >= 2 THEN
+            Send "DONE " + NumToStr(seq, 0) + " " + NumToStr(cycle, 6);
+          ELSEIF reason = "" THEN
             Send "DONE " + NumToStr(seq, 0);
           ELSE
             Send "FAIL " + NumToStr(seq, 0) + " " + reason;
@@ -264,13 +276,17 @@ MODULE BothrowThrow
   ENDFUNC
 
   ! Pick the object at lateral position s (m) and throw it by (y, z) m along the
-  ! acceleration-limited move, the gripper's open command t s after the trigger; back to
-  ! pSafe. result is "" when the throw is done, else the FAIL reason (timeout, safe-pose).
-  PROC DoThrow(num s, num t, num y, num z, INOUT string result)
+  ! acceleration-limited move, the gripper's open command t s after the trigger; back above
+  ! the pick pose, ready for the next pick. result is "" when the throw is done, else the
+  ! FAIL reason (timeout, safe-pose); cycle is the seconds from the trigger to the robot
+  ! back above the pick pose: the clock runs from the start of the throwing move, which the
+  ! trigger precedes by MOVE_LATENCY.
+  PROC DoThrow(num s, num t, num y, num z, INOUT string result, INOUT num cycle)
     VAR robtarget pPick;
     VAR robtarget pEnd;
     VAR triggdata trigOpen;
     result := "";
+    cycle := 0;
     timedOut := FALSE;
     CONNECT intThrowTimeout WITH TrapThrowTimeout;
     ITimer \Single, THROW_TIMEOUT, intThrowTimeout;
@@ -287,10 +303,16 @@ MODULE BothrowThrow
     ! before the move starts.
     TriggEquip trigOpen, 0 \Start, MOVE_LATENCY - t \DOp:=doGripper, 0;
     PathAccLim TRUE \AccMax:=ACC_MAX, TRUE \DecelMax:=ACC_MAX;
+    ClkReset clkCycle;
+    ClkStart clkCycle;
     TriggL pEnd, vThrow, trigOpen, fine, tGripper \WObj:=wobjBelt;
-    PathAccLim FALSE, FALSE;
     SetDO doGripper, 0;
-    MoveJ pSafe, vTravel, fine, tGripper \WObj:=wobjBelt;
+    ! Back along the same path under the same limits, to above the pick pose.
+    MoveL pPick, vThrow, z10, tGripper \WObj:=wobjBelt;
+    PathAccLim FALSE, FALSE;
+    MoveL Offs(pPick, 0, 0, 60), vTravel, fine, tGripper \WObj:=wobjBelt;
+    ClkStop clkCycle;
+    cycle := MOVE_LATENCY + ClkRead(clkCycle);
     IDelete intThrowTimeout;
     IF timedOut RAISE ERR_THROW_TIMEOUT;
   ERROR

@@ -18,6 +18,7 @@ __all__ = [
     "MAX_LINE",
     "MAX_NUMBER",
     "MAX_SEQ",
+    "MIN_PROTOCOL_VERSION",
     "MOVE_LATENCY",
     "NAMES",
     "PROTOCOL_VERSION",
@@ -25,8 +26,10 @@ __all__ = [
     "module_path",
 ]
 
-#: Protocol version the module speaks.
-PROTOCOL_VERSION = 1
+#: Newest protocol version the module speaks (2: ``DONE <seq> <cycle_s>``).
+PROTOCOL_VERSION = 2
+#: Oldest protocol version the module still speaks (1: ``DONE <seq>``, no cycle time).
+MIN_PROTOCOL_VERSION = 1
 #: Seconds of client silence after which the module drops the client.
 IDLE_TIMEOUT = 30.0
 #: Seconds a whole throw may take before the module aborts it with ``FAIL <seq> timeout``.

@@ -147,7 +147,7 @@ def test_malformed_requests_are_bad_requests(raw, line, reply):
 
 
 def test_wrong_version_is_refused_and_the_server_accepts_again(emulator, raw):
-    assert raw.ask("HELLO 2") == ["ERR unsupported-version"]
+    assert raw.ask("HELLO 3") == ["ERR unsupported-version"]
     assert raw.reply() == "<closed>"
     again = _Raw(emulator)
     assert again.ask("HELLO 1") == ["HELLO 1 bothrow-emulator"]
@@ -229,3 +229,41 @@ def test_fault_words_include_the_module_faults():
 def test_a_bad_apron_is_refused_at_construction(apron, match):
     with pytest.raises(InvalidInput, match=match):
         Emulator("projectile", apron=apron)
+
+
+def test_protocol_2_done_carries_the_simulated_cycle_time(emulator, raw):
+    assert raw.ask("HELLO 2") == ["HELLO 2 bothrow-emulator"]
+    assert raw.ask(f"THROW 3 {GOOD}") == ["ACK 3"]
+    kind, seq, cycle = raw.reply().split(" ")
+    assert (kind, seq) == ("DONE", "3")
+    expected = emulator.throws[-1].outcome.cycle_time
+    assert expected is not None and float(cycle) == pytest.approx(expected, abs=1e-6)
+
+
+def test_protocol_1_client_gets_done_without_a_cycle_time(emulator, raw):
+    assert raw.ask("HELLO 1", f"THROW 1 {GOOD}") == ["HELLO 1 bothrow-emulator", "ACK 1"]
+    assert raw.reply() == "DONE 1"
+
+
+@pytest.mark.parametrize(("module", "has_cycle"), [(1, False), (2, True)], ids=["v1", "v2"])
+def test_client_negotiates_the_modules_version(module, has_cycle):
+    emu = Emulator("projectile", seed=0, move_time=0.0, fps=5.0, protocol=module)
+    emu.start()
+    try:
+        with AbbRobot("127.0.0.1", emu.robot_port, keepalive=False) as robot:
+            report = robot.throw(0.05, [0.085, 0.07, 0.06])
+            assert robot.protocol_version == module
+        expected = emu.throws[-1].outcome.cycle_time
+        if has_cycle:
+            assert report.cycle_seconds == pytest.approx(expected, abs=1e-6)
+        else:
+            assert report.cycle_seconds is None
+        # The old module refused the newer greeting once; the client then spoke version 1.
+        assert emu.received.count("HELLO 2") == 1
+    finally:
+        emu.stop()
+
+
+def test_a_protocol_outside_the_supported_range_is_refused():
+    with pytest.raises(InvalidInput, match="protocol=3"):
+        Emulator("projectile", protocol=3)

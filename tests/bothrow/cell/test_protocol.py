@@ -165,3 +165,21 @@ def test_throw_values_survive_formatting(seq, values):
     parsed = parse_request(line)
     assert parsed.seq == seq
     assert all(abs(p - v) <= 5e-7 for p, v in zip(parsed.values, values, strict=True))
+
+
+def test_done_carries_a_cycle_time_in_protocol_2():
+    reply = Reply("DONE", 9, value=0.4125)
+    assert reply.line() == "DONE 9 0.412500\n"
+    assert parse_reply(reply.line()) == Reply("DONE", 9, value=0.4125)
+    assert parse_reply("DONE 9") == Reply("DONE", 9)
+
+
+@pytest.mark.parametrize("line", ["DONE 9 nan", "DONE 9 1e400", "DONE 9 0.4 1", "DONE 9 x"])
+def test_a_malformed_cycle_time_is_a_protocol_error(line):
+    with pytest.raises(ProtocolError):
+        parse_reply(line)
+
+
+def test_only_done_carries_a_value():
+    with pytest.raises(ProtocolError, match="carries no value"):
+        Reply("ACK", 9, value=0.4).line()

@@ -49,6 +49,7 @@ def _routine(text: str, kind: str, name: str) -> str:
     ("name", "value"),
     [
         ("PROTOCOL_VERSION", rapid.PROTOCOL_VERSION),
+        ("MIN_PROTOCOL_VERSION", rapid.MIN_PROTOCOL_VERSION),
         ("IDLE_TIMEOUT", rapid.IDLE_TIMEOUT),
         ("THROW_TIMEOUT", rapid.THROW_TIMEOUT),
         ("MAX_LINE", rapid.MAX_LINE),

@@ -234,7 +234,7 @@ def test_wrong_version_and_garbage_handshake_are_protocol_errors():
     srv = socket.socket()
     srv.bind(("127.0.0.1", 0))
     srv.listen(2)
-    answers = [b"HELLO 2 future-robot\n", b"\x00\x01garbage\n"]
+    answers = [b"HELLO 3 future-robot\n", b"\x00\x01garbage\n"]
 
     def serve():
         for answer in answers:

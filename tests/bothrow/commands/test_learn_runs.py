@@ -236,3 +236,34 @@ def test_a_failed_import_into_a_new_store_leaves_no_throw_log(tmp_path, capsys):
     assert main(["runs", "--store", str(db), "--import", str(tmp_path / "bad.csv")]) == 1
     assert capsys.readouterr().err.startswith("bothrow: error: ")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.csv"]
+
+
+def test_runs_shows_cycle_times_and_an_old_log_shows_none(tmp_path, capsys):
+    import sqlite3
+
+    db = tmp_path / "t.db"
+    assert _learn(db, "--throws", "6") == 0
+    with Store(db) as st:
+        cycles = [r.cycle_s for r in st.throws(1)]
+        wins = sum(r.outcome == 1 for r in st.throws(1))
+    assert all(c is not None and 0.2 < c < 1.0 for c in cycles)
+    capsys.readouterr()
+    assert main(["runs", "--store", str(db), "--json"]) == 0
+    (row,) = json.loads(capsys.readouterr().out)
+    assert row["cycle_ms_mean"] == pytest.approx(1e3 * sum(cycles) / 6)
+    assert row["sorted_per_min"] == pytest.approx(60.0 * wins / sum(cycles))
+    # The same log as an older bothrow wrote it: no cycle times, not wrong ones.
+    con = sqlite3.connect(db)
+    con.execute("ALTER TABLE throws DROP COLUMN cycle_s")
+    con.execute("UPDATE meta SET value = '2' WHERE key = 'schema_version'")
+    con.commit()
+    con.close()
+    assert main(["runs", "--store", str(db), "--json"]) == 0
+    (row,) = json.loads(capsys.readouterr().out)
+    assert row["cycle_ms_mean"] is None and row["sorted_per_min"] is None
+    assert main(["runs", "--store", str(db)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    head, line = out[0], out[1]
+    assert "cycle ms" in head and "sorted/min" in head
+    at = head.index("cycle ms")  # columns are aligned: the cell starts where its header does
+    assert line[at:].split()[0] == "-"

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
+from numpy.typing import ArrayLike
 
 from bothrow.physics import MOTION_LAWS, cycle_time
 
@@ -66,9 +67,7 @@ class ThrowMove:
         k_v, k_a = MOTION_LAWS[self.profile]
         return np.maximum(k_v * dist / self.max_speed, np.sqrt(k_a * dist / self.max_acceleration))
 
-    def cycle_time(
-        self, y: np.ndarray, z: np.ndarray, t: np.ndarray, delay: np.ndarray
-    ) -> np.ndarray:
+    def cycle_time(self, y: ArrayLike, z: ArrayLike, t: ArrayLike, delay: ArrayLike) -> np.ndarray:
         """Time from the trigger to the gripper back at the pick pose, s (broadcasting).
 
         The shared law :func:`bothrow.physics.cycle_time`: the return move (as long as the
@@ -80,9 +79,11 @@ class ThrowMove:
             t: Open-command time after the trigger, s.
             delay: Release delay after the open command, s.
         """
-        args = (torch.as_tensor(np.asarray(v, dtype=np.float64)) for v in (t, y, z, delay))
-        T = cycle_time(*args, self.max_speed, self.max_acceleration, self.profile, self.latency)
-        return T.numpy()
+        t_, y_, z_, d_ = (
+            torch.as_tensor(np.asarray(v, dtype=np.float64)) for v in (t, y, z, delay)
+        )
+        law = (self.max_speed, self.max_acceleration, self.profile, self.latency)
+        return cycle_time(t_, y_, z_, d_, *law).numpy()
 
     def state(
         self, s: np.ndarray, y: np.ndarray, z: np.ndarray, tau: np.ndarray

@@ -368,7 +368,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     write_json(folder / "config.json", asdict(cfg))
     start = time.perf_counter()
     seeds = range(cfg.first_seed, cfg.first_seed + cfg.seeds)
-    common = {"space_name": cfg.space, "eval_contexts": cfg.eval_contexts}
+    common: dict[str, Any] = {"space_name": cfg.space, "eval_contexts": cfg.eval_contexts}
     tasks = [
         {
             "sim": sim,

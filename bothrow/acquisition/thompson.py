@@ -11,6 +11,7 @@ from torch import Tensor
 from bothrow.acquisition.base import Acquisition
 from bothrow.errors import InvalidInput
 from bothrow.models.base import SuccessModel
+from bothrow.objectives import Objective
 
 __all__ = ["PathSample", "ThompsonOrGreedy", "ThompsonSampling"]
 
@@ -121,6 +122,14 @@ class ThompsonOrGreedy(Acquisition):
     @maxiter.setter
     def maxiter(self, value: int) -> None:
         self.thompson.maxiter = self.greedy.maxiter = int(value)
+
+    scale = "latent"
+
+    def set_objective(self, objective: Objective) -> None:
+        """Make both policies' choices maximise ``objective``."""
+        self.objective = objective
+        self.thompson.set_objective(objective)
+        self.greedy.set_objective(objective)
 
     def function(
         self, model: SuccessModel, contexts: Tensor, rng: np.random.Generator

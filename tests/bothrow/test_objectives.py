@@ -138,3 +138,15 @@ def test_without_cycle_times_an_objective_acts_as_success():
     with pytest.raises(InvalidInput, match="no cycle-time model"):
         ctrl.cycle_time(0.0, [0.1, 0.2, 0.06])
     assert space.action.contains(ctrl.best(0.0))
+
+
+def test_composite_acquisitions_pass_the_objective_to_their_parts():
+    from bothrow.acquisition import EpsilonGreedy
+    from bothrow.acquisition.thompson import ThompsonOrGreedy
+
+    obj = Throughput()
+    eps, tog = EpsilonGreedy(0.1), ThompsonOrGreedy(0.5)
+    for acq in (eps, tog):
+        acq.set_objective(obj)
+    assert eps.inner.objective is obj and eps.scale == eps.inner.scale == "probability"
+    assert tog.thompson.objective is obj and tog.greedy.objective is obj

@@ -267,3 +267,19 @@ def test_runs_shows_cycle_times_and_an_old_log_shows_none(tmp_path, capsys):
     assert "cycle ms" in head and "sorted/min" in head
     at = head.index("cycle ms")  # columns are aligned: the cell starts where its header does
     assert line[at:].split()[0] == "-"
+
+
+def test_learn_in_the_wide_box_with_an_objective_and_resume(tmp_path, capsys):
+    db = tmp_path / "w.db"
+    spec = "gp-greedy:objective=throughput"
+    assert _learn(db, "--throws", "8", "--space", "wide", "--preset", spec, "--no-table") == 0
+    with Store(db) as st:
+        info = st.run(1)
+        assert info.config["space"] == "wide" and info.config["preset"] == spec
+        assert info.space.action.upper == (0.45, 0.6, 0.09)
+    assert _learn(db, "--resume", "--throws", "10", "--no-table") == 0
+    with Store(db) as st:
+        assert st.n_throws(1) == 10 and all(r.cycle_s for r in st.throws(1))
+    assert _learn(tmp_path / "x.db", "--space", "huge", "--throws", "1") == 1
+    assert "unknown space 'huge'" in capsys.readouterr().err
+    assert not (tmp_path / "x.db").exists()

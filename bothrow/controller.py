@@ -17,9 +17,9 @@ from bothrow.acquisition.base import Acquisition
 from bothrow.acquisition.greedy import Greedy
 from bothrow.errors import FitWarning, InvalidInput
 from bothrow.models.base import SuccessModel
-from bothrow.presets import get_preset, parse_spec
 from bothrow.models.cycle import CycleTimeModel
 from bothrow.objectives import Objective, make_objective
+from bothrow.presets import get_preset, parse_spec
 from bothrow.space import Space, paper_space
 from bothrow.types import Outcome
 

@@ -17,7 +17,7 @@ Example:
     >>> PRESETS["gp-ucb"].policy
     'ucb'
     >>> sorted(PRESETS["gp-ucb"].options())[:3]
-    ['initial_design', 'kappa', 'kernel']
+    ['floor', 'initial_design', 'kappa']
 """
 
 from __future__ import annotations

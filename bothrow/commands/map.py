@@ -208,6 +208,7 @@ def _run(args: argparse.Namespace) -> int:
             heat_truth=heat_truth,
             seed=args.seed,
             meta=meta,
+            cycle_truth=None if cell is None or args.no_truth else _cycle_truth(cell),
         )
         dist = None
         if near is not None and with_distance:
@@ -249,3 +250,8 @@ def _run(args: argparse.Namespace) -> int:
         )
     print(f"wrote {', '.join(sorted(p.name for p in paths.values()))} and PNGs to {out}")
     return 0
+
+
+def _cycle_truth(cell: Any) -> Any:
+    """The simulator's mean cycle time of actions, where it has one."""
+    return getattr(cell, "mean_cycle_time", None)

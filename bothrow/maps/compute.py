@@ -173,6 +173,10 @@ class UncertaintyMap:
         context_axis: Index of the mapped context dimension.
         truth_tolerance: Slack of the tolerant coverage (see :func:`calibration`).
         meta: Free-form provenance (cell, seed, command, ...), saved with the map.
+        objective: What the greedy action maximises (:mod:`bothrow.objectives`).
+        cycle_time: The learnt cycle time at the greedy action, s, shape ``m`` (None when the
+            model carries no cycle-time model: objective ``success``, or no cycle times yet).
+        true_cycle_time: The simulator's cycle time there, s, shape ``m`` (None without one).
     """
 
     controller: str
@@ -199,6 +203,9 @@ class UncertaintyMap:
     context_axis: int = 0
     truth_tolerance: float = 0.01
     meta: dict[str, Any] = field(default_factory=dict)
+    objective: str = "success"
+    cycle_time: np.ndarray | None = None
+    true_cycle_time: np.ndarray | None = None
 
     @property
     def s(self) -> np.ndarray:
@@ -302,6 +309,11 @@ class UncertaintyMap:
         if self.true_probability is not None:
             out["mean_true_probability"] = float(np.mean(self.true_probability))
             out["calibration"] = self.calibration()
+        out["objective"] = self.objective
+        if self.cycle_time is not None:
+            out["mean_cycle_time_s"] = float(np.mean(self.cycle_time))
+        if self.true_cycle_time is not None:
+            out["mean_true_cycle_time_s"] = float(np.mean(self.true_cycle_time))
         return out
 
 
@@ -405,6 +417,7 @@ def uncertainty_map(
     context_fixed: Any = None,
     seed: int = 0,
     meta: dict[str, Any] | None = None,
+    cycle_truth: Any = None,
 ) -> UncertaintyMap:
     """Map a fitted controller along the context (the conveyor width).
 
@@ -423,6 +436,8 @@ def uncertainty_map(
         seed: Seed of the greedy optimiser's restarts (the controller's own generator is not
             touched).
         meta: Provenance saved with the map.
+        cycle_truth: The true cycle time of actions, ``cycle_truth(A) -> m`` (s), shown beside
+            the learnt one (a simulator's ``mean_cycle_time``).
 
     Returns:
         The :class:`UncertaintyMap`.
@@ -491,7 +506,17 @@ def uncertainty_map(
         context_axis=context_axis,
         truth_tolerance=float(truth_tolerance),
         meta=dict(meta or {}),
+        objective=controller.objective.name,
+        cycle_time=_cycle_time(controller, S, A),
+        true_cycle_time=None if cycle_truth is None else np.asarray(cycle_truth(A), dtype=float),
     )
+
+
+def _cycle_time(controller: Controller, S: np.ndarray, A: np.ndarray) -> np.ndarray | None:
+    """The controller's learnt cycle time at ``(S, A)``, s (None without a cycle-time model)."""
+    if getattr(controller.model, "cycle", None) is None:
+        return None
+    return np.asarray(controller.cycle_time(S, A), dtype=float).reshape(-1)
 
 
 def _call_truth(truth: Truth, S: np.ndarray, A: np.ndarray) -> np.ndarray:

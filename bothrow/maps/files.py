@@ -48,6 +48,8 @@ def save_map(
     lower = none if m.lower is None else m.lower
     upper = none if m.upper is None else m.upper
     true_p = none if m.true_probability is None else m.true_probability
+    cycle = none if m.cycle_time is None else m.cycle_time
+    true_cycle = none if m.true_cycle_time is None else m.true_cycle_time
     paths["map"] = out / "map.csv"
     _write_csv(
         paths["map"],
@@ -60,10 +62,12 @@ def save_map(
             "latent_mean",
             "latent_std",
             "true_probability",
+            "cycle_time_s",
+            "true_cycle_time_s",
         ],
         (
             [*m.contexts[i], *m.best_actions[i], m.probability[i], lower[i], upper[i]]
-            + [m.latent_mean[i], m.latent_std[i], true_p[i]]
+            + [m.latent_mean[i], m.latent_std[i], true_p[i], cycle[i], true_cycle[i]]
             for i in range(len(m.s))
         ),
     )

@@ -52,8 +52,9 @@ def plot_map(
 
     Panels: the probability with its band (and the truth); how sure the controller is, as the
     band's width beside the latent posterior standard deviation, with the contexts where throws
-    would teach the controller most (:meth:`UncertaintyMap.teaches_most`) shaded in both; and
-    the greedy action per dimension.
+    would teach the controller most (:meth:`UncertaintyMap.teaches_most`) shaded in both; the
+    learnt cycle time at the greedy action on the first panel's right axis, where the model
+    carries one; and the greedy action per dimension.
 
     Args:
         m: The map.
@@ -89,6 +90,13 @@ def plot_map(
     if teach is not None:
         _shade(ax, s, teach)
 
+    if m.cycle_time is not None:
+        twin = ax.twinx()
+        twin.plot(s, 1e3 * m.cycle_time, color="C4", lw=1.5, label="learnt cycle time")
+        if m.true_cycle_time is not None:
+            twin.plot(s, 1e3 * m.true_cycle_time, color="C4", ls="--", lw=1, label="true")
+        twin.set_ylabel("cycle time at the greedy action [ms]", color="C4")
+        twin.legend(fontsize=7, loc="upper right")
     ax = fig.add_subplot(grid[0, cols - 1])
     width = m.band_width
     if m.has_uncertainty and width is not None and teach is not None:

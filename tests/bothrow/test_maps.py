@@ -319,3 +319,33 @@ def test_map_command_fresh_run(tmp_path, capsys) -> None:
     assert summary["meta"]["cell"] == "sim:projectile"
     assert main(["map", "--out", str(out)]) == 1
     assert "--store PATH" in capsys.readouterr().err
+
+
+def test_a_map_under_an_objective_shows_the_learnt_cycle_time(tmp_path):
+    from bothrow import maps as maps_pkg
+    from bothrow.space import wide_space
+    from bothrow.types import Outcome
+    from sims import ProjectileCell
+
+    space = wide_space()
+    ctrl = Controller.preset("gp-greedy:objective=throughput", seed=0, space=space, refit_every=0)
+    cell = ProjectileCell(seed=0, space=space)
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        s, a = float(rng.uniform(-0.2, 0.2)), space.action.sample(rng)
+        ctrl.observe(s, a, cell.throw(s, a))
+    ctrl.refit()
+    m = maps_pkg.uncertainty_map(
+        ctrl, n_contexts=9, n_heat_contexts=0, cycle_truth=cell.mean_cycle_time
+    )
+    assert m.objective == "throughput" and m.cycle_time is not None
+    np.testing.assert_allclose(m.cycle_time, m.true_cycle_time, rtol=0.15)
+    paths = maps_pkg.save_map(m, tmp_path)
+    header = paths["map"].read_text().splitlines()[0].split(",")
+    assert header[-2:] == ["cycle_time_s", "true_cycle_time_s"]
+    assert m.summary()["mean_cycle_time_s"] > 0
+    plain = Controller.preset("gp-greedy", seed=0, space=space, refit_every=0)
+    plain.observe(0.0, [0.1, 0.2, 0.06], Outcome(1, cycle_time=0.4))
+    plain.observe(0.1, [0.2, 0.3, 0.06], Outcome(0, cycle_time=0.5))
+    plain.refit()
+    assert maps_pkg.uncertainty_map(plain, n_contexts=3, n_heat_contexts=0).cycle_time is None

@@ -3,8 +3,10 @@
 For every HTML page of the built site (``docs/_build/html`` by default) the browser loads the
 page from disk and reports its title, the images it could not display, its links and its
 element ids. The check fails when a page does not load, raises a JavaScript error, shows a
-broken image, or links to a page or an anchor inside the site that does not exist. A screenshot
-of the home page is saved (``docs/figures/home.png`` by default).
+broken image, links to a page or an anchor inside the site that does not exist, asks for
+anything outside the site (the site must work offline: MathJax is served with it), or leaves
+math that MathJax did not typeset. A screenshot of the home page's headline section (its table)
+is saved (``docs/figures/home.png`` by default).
 
 The browser is driven with Playwright (the ``playwright`` package of the ``dev`` extra) and is
 the system's Chromium: Playwright's own browser download is never used. Install it with::
@@ -55,7 +57,13 @@ PROBE = """() => ({
   images: document.images.length,
   links: Array.from(document.querySelectorAll('a[href]')).map(a => a.href),
   ids: Array.from(document.querySelectorAll('[id]')).map(e => e.id),
+  math: document.querySelectorAll('.math').length,
+  typeset: document.querySelectorAll('mjx-container').length,
 })"""
+
+#: Waits, in a page, for MathJax (served with the site) to typeset its math.
+TYPESET = """() => window.MathJax && MathJax.startup && MathJax.startup.promise
+  ? MathJax.startup.promise.then(() => true) : true"""
 
 
 def find_chromium() -> str | None:
@@ -98,7 +106,11 @@ def _visit(page: Any, url: str) -> tuple[bool, dict[str, Any], list[str]]:
     except Exception as exc:  # noqa: BLE001 - a page that does not load is a finding
         return False, {}, [str(exc)]
     loaded = response is None or response.ok
-    return loaded, page.evaluate(PROBE), errors
+    page.evaluate(TYPESET)
+    seen = page.evaluate(PROBE)
+    if seen["math"] > seen["typeset"]:
+        errors.append(f"only {seen['typeset']} of {seen['math']} formulas typeset (MathJax)")
+    return loaded, seen, errors
 
 
 def check(site: Path, screenshot: Path | None, executable: str) -> list[str]:
@@ -112,6 +124,12 @@ def check(site: Path, screenshot: Path | None, executable: str) -> list[str]:
     links: dict[Path, list[str]] = {}
     with launch(executable) as browser:
         context = browser.new_context(viewport={"width": 1280, "height": 900})
+        # The site must work offline: every request outside it fails the check.
+        outside: list[str] = []
+        context.route(
+            lambda url: not url.startswith("file:"),
+            lambda route: outside.append(route.request.url) or route.abort(),
+        )
         for path in pages:
             rel = path.relative_to(site)
             page = context.new_page()
@@ -136,9 +154,14 @@ def check(site: Path, screenshot: Path | None, executable: str) -> list[str]:
             page.goto((site / "index.html").as_uri(), wait_until="load")
             page.wait_for_timeout(500)  # let web fonts and the theme settle
             screenshot.parent.mkdir(parents=True, exist_ok=True)
-            page.screenshot(path=str(screenshot))
+            # The headline section where there is one: the table the home page leads with (and
+            # no frame of its GIF); otherwise the top of the page.
+            headline = page.locator("#the-headline")
+            shoot = headline if headline.count() else page
+            shoot.screenshot(path=str(screenshot))
             print(f"screenshot of the home page: {screenshot}")
         context.close()
+    problems += [f"the site asked the network for {url}" for url in dict.fromkeys(outside)]
     checked = 0
     for path, hrefs in links.items():
         rel = path.relative_to(site)

@@ -69,3 +69,17 @@ def test_broken_links_images_and_errors_are_reported(tmp_path: Path) -> None:
 
 def test_an_empty_site_is_a_problem(tmp_path: Path) -> None:
     assert "no HTML pages" in check_site.check(tmp_path, None, chromium or "chromium")[0]
+
+
+@needs_chromium
+def test_a_request_outside_the_site_and_untypeset_math_are_reported(tmp_path: Path) -> None:
+    (tmp_path / "index.html").write_text(
+        _page(
+            "home",
+            '<script src="https://cdn.example.invalid/mathjax.js"></script>'
+            '<span class="math">\\(x^2\\)</span>',
+        )
+    )
+    problems = check_site.check(tmp_path, None, chromium)
+    assert "the site asked the network for https://cdn.example.invalid/mathjax.js" in problems
+    assert any("only 0 of 1 formulas typeset" in p for p in problems)

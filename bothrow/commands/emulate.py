@@ -53,7 +53,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         type=int,
         default=None,
         help="newest robot protocol version to speak (2: DONE carries the cycle time; 1: an "
-        "older module without it)",
+        "older module without it; default: the newest)",
     )
     p.add_argument("--noise", type=float, default=2.0, help="camera noise, grey levels")
     p.add_argument("--drift", type=float, default=0.03, help="lighting drift amplitude (gain)")

@@ -90,10 +90,10 @@ def test_models_and_acquisitions_never_import_the_cell_the_store_or_the_cli(prob
             assert not bad, f"{name} imports {bad}"
 
 
-def test_the_preset_registry_does_not_import_the_controller(probed):
-    loaded = probed["bothrow.presets"]["loaded"]
-    # The package's __init__ imports the controller for its public names; the registry itself
-    # must not need it, so it is imported here with the package's own names left out.
+def test_the_preset_registry_does_not_import_the_controller():
+    # Whatever the package's __init__ imports for its public names, the registry itself must
+    # not need the controller (nor torch): it is imported here with the package's __init__
+    # left out.
     code = (
         "import sys, types, importlib.util\n"
         f"sys.path.insert(0, {str(ROOT)!r})\n"
@@ -107,7 +107,6 @@ def test_the_preset_registry_does_not_import_the_controller(probed):
         [sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True
     )
     names, torch_loaded = done.stdout.strip().splitlines()[-2:]
-    assert "bothrow.controller" in loaded  # through the package, as every import of bothrow
     assert ast.literal_eval(names) == ["bothrow", "bothrow.errors", "bothrow.presets"]
     assert torch_loaded == "False"
 

@@ -116,8 +116,8 @@ def _floor(width: int, height: int, floor_seed: int) -> np.ndarray:
     img[:] = np.array([70.0, 78.0, 84.0], np.float32)
     img += (60.0 * wall)[..., None]
     # Floor: worn, blotchy grey plastic with a few scratches.
-    blot = rng.standard_normal((height // 8 + 1, width // 8 + 1)).astype(np.float32)
-    blot = cv2.resize(cv2.GaussianBlur(blot, (0, 0), 2.0), (width, height))[:height, :width]
+    noise = rng.standard_normal((height // 8 + 1, width // 8 + 1)).astype(np.float32)
+    blot = cv2.resize(cv2.GaussianBlur(noise, (0, 0), 2.0), (width, height))[:height, :width]
     fine = cv2.GaussianBlur(rng.standard_normal((height, width)).astype(np.float32), (0, 0), 1.0)
     floor = np.array([98.0, 106.0, 112.0], np.float32) + (14.0 * blot + 4.0 * fine)[..., None]
     for _ in range(12):

@@ -61,7 +61,7 @@ class ThrowMove:
                 f"profile={self.profile!r} is not one of {', '.join(sorted(MOTION_LAWS))}"
             )
 
-    def duration(self, y: np.ndarray, z: np.ndarray) -> np.ndarray:
+    def duration(self, y: np.ndarray | float, z: np.ndarray | float) -> np.ndarray:
         """Duration of the move for displacements ``y``, ``z`` (m), s."""
         dist = np.hypot(y, z)
         k_v, k_a = MOTION_LAWS[self.profile]
@@ -86,7 +86,11 @@ class ThrowMove:
         return cycle_time(t_, y_, z_, d_, *law).numpy()
 
     def state(
-        self, s: np.ndarray, y: np.ndarray, z: np.ndarray, tau: np.ndarray
+        self,
+        s: np.ndarray | float,
+        y: np.ndarray | float,
+        z: np.ndarray | float,
+        tau: np.ndarray | float,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Gripper position and velocity at time ``tau`` after the trigger (broadcasting).
 
@@ -111,7 +115,12 @@ class ThrowMove:
         return s + y * u, self.pick_height + z * u, y * du, z * du
 
     def release(
-        self, s: np.ndarray, y: np.ndarray, z: np.ndarray, t: np.ndarray, delay: np.ndarray
+        self,
+        s: np.ndarray | float,
+        y: np.ndarray | float,
+        z: np.ndarray | float,
+        t: np.ndarray | float,
+        delay: np.ndarray | float,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Position and velocity of the object when the gripper lets go at ``t + delay``."""
         return self.state(s, y, z, np.asarray(t) + np.asarray(delay))

@@ -231,8 +231,8 @@ def render_frames(
     scene = _scene(config, view)
     step = 1.0 / (fps * slow_motion)
     wanted = np.arange(trace.time[0], trace.time[-1], step)
-    idx = np.minimum(np.searchsorted(trace.time, wanted), len(trace.time) - 1)
-    idx = [*dict.fromkeys(int(i) for i in idx), len(trace.time) - 1]
+    near = np.minimum(np.searchsorted(trace.time, wanted), len(trace.time) - 1)
+    idx = [*dict.fromkeys(int(i) for i in near), len(trace.time) - 1]
     return [
         render_frame(trace, config, i, view=view, caption=caption, background=scene) for i in idx
     ]
@@ -310,7 +310,7 @@ def save_mp4(frames: Sequence[np.ndarray], path: str | os.PathLike[str], fps: fl
         OSError: If OpenCV cannot open a writer for ``path``.
     """
     h, w = frames[0].shape[:2]
-    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*"mp4v"), fps, (w, h))
     if not writer.isOpened():
         raise OSError(f"OpenCV cannot write {path!s}")
     try:

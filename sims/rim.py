@@ -465,7 +465,7 @@ class RimCell:
             + m * c.gravity * out[:, 1]
         )
         keys = ("x", "h", "vx", "vh", "angle", "spin")
-        result = {k: out[:, j] for j, k in enumerate(keys)}
+        result: dict[str, np.ndarray] = {k: out[:, j] for j, k in enumerate(keys)}
         result["time"] = c.dt * np.arange(n + 1)
         result["energy"] = energy
         result["mass"] = np.asarray(m)

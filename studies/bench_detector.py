@@ -26,6 +26,7 @@ import math
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -260,7 +261,7 @@ def trial(rng: np.random.Generator, cfg: Config, positive: bool) -> tuple[list, 
     drift = float(rng.uniform(-cfg.drift_max, cfg.drift_max))
     gradient = float(rng.uniform(-cfg.gradient_max, cfg.gradient_max))
     floor = int(rng.integers(0, 4))
-    common = {"noise_std": noise, "blur": blur, "floor_seed": floor}
+    common: dict[str, Any] = {"noise_std": noise, "blur": blur, "floor_seed": floor}
     before = [render_bucket(old, rng=rng, lighting=light, **common) for _ in range(cfg.frames)]
     now = old + [make_stone(float(rng.uniform(lo, hi)), rng)] if positive else old
     after = [
@@ -293,7 +294,7 @@ def main(argv: list[str] | None = None) -> int:
 
     fp = fn = 0
     misses: list[dict] = []
-    areas = {True: [], False: []}
+    areas: dict[bool, list[float]] = {True: [], False: []}
     t0 = time.perf_counter()
     saved = {True: False, False: False}
     for i in range(cfg.trials):
@@ -324,13 +325,13 @@ def main(argv: list[str] | None = None) -> int:
         ("full_decision", full, before, after),
         ("full_pair", full, before[:1], after[:1]),
     )
-    for label, d, b, a in runs:
+    for label, detector, b, a in runs:
         for _ in range(10):
-            d.decide(b, a)
+            detector.decide(b, a)
         wall, cpu = [], []
         for _ in range(cfg.timing_repeats):
             t, c = time.perf_counter(), time.thread_time()
-            d.decide(b, a)
+            detector.decide(b, a)
             cpu.append(time.thread_time() - c)
             wall.append(time.perf_counter() - t)
         # Thread CPU time is the cost on one core whatever else runs on the machine; wall time
@@ -346,7 +347,7 @@ def main(argv: list[str] | None = None) -> int:
     per_frame = times["decision"] / (2 * cfg.frames)
     rendered = 2 * cfg.frames * cfg.trials
 
-    result = {
+    result: dict[str, Any] = {
         "config": asdict(cfg),
         "detector": asdict(det_cfg),
         "frames_rendered": rendered,

@@ -18,7 +18,8 @@ from __future__ import annotations
 
 import argparse
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from functools import partial
 
 import numpy as np
 import torch
@@ -35,6 +36,10 @@ def _data(n: int, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
     y = (rng.random(n) < cell.success_probability(S[:, 0], A)).astype(float)
     X = cell.space.joint_unit(S, A)
     return torch.as_tensor(X), torch.as_tensor(y)
+
+
+def _decide(decide: Callable[[float], object], contexts: Iterator[float]) -> object:
+    return decide(float(next(contexts)))
 
 
 def _timed(fn: Callable[[], object], repeats: int) -> np.ndarray:
@@ -104,9 +109,9 @@ def bench_decisions(repeats: int, n: int = 300) -> None:
         ctrl.install(ctrl.model.fitted(X, y, seed=0))
         it = iter(np.tile(contexts, 2))
         ctrl.act(0.0)  # warm-up (lazy imports, caches)
-        act = _timed(lambda c=ctrl, i=it: c.act(float(next(i))), repeats)
+        act = _timed(partial(_decide, ctrl.act, it), repeats)
         it = iter(np.tile(contexts, 2))
-        best = _timed(lambda c=ctrl, i=it: c.best(float(next(i))), repeats)
+        best = _timed(partial(_decide, ctrl.best, it), repeats)
         rows.append((name, act, best))
     base = np.median(rows[0][2])
     print(f"\nOne decision on a model fitted to {n} throws ({repeats} contexts each)")

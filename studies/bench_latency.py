@@ -125,7 +125,7 @@ def bench_decisions(preset: str, n_train: int, n_direct: int, n_table: int) -> d
     worker.start()
     busy.wait()
     rng = np.random.default_rng(6)
-    during = []
+    during: list[float] = []
     while len(during) < n_table:
         s = float(rng.uniform(-0.2, 0.2))
         time.sleep(ARRIVAL_GAP)

@@ -33,6 +33,7 @@ def _throws(kind: str, n: int, seed: int) -> tuple[float, float]:
     S = [cell.next_object() for _ in range(n)]
     A = cell.space.action.sample(rng, n)
     if kind == "rim-nosettle":
+        assert isinstance(cell, RimCell)
         draws = [cell.draw() for _ in range(n)]
         t0, c0 = time.perf_counter(), time.process_time()
         for s, a, d in zip(S, A, draws, strict=True):

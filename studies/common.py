@@ -333,7 +333,9 @@ def fill_ceilings(
 def mean_ceiling(runs: list[dict[str, Any]]) -> float:
     """The mean of the runs' ceilings; nan where a run has none (saved before ceilings were)."""
     values = [r.get("ceiling") for r in runs]
-    return float(np.mean(values)) if None not in values else float("nan")
+    if any(v is None for v in values):
+        return float("nan")
+    return float(np.mean(np.asarray(values, dtype=np.float64)))
 
 
 def seed_ceilings(

@@ -91,6 +91,10 @@ def run_study(cfg: MapsConfig) -> dict[str, Any]:
         for n in checkpoints:
             start = time.perf_counter()
             bar.update(status=f"learning to {n} throws")
+
+            def progress(stats: Any, record: Any, done: int = done) -> None:
+                bar.update(done + stats.throws)
+
             run(
                 cell,
                 ctrl,
@@ -99,7 +103,7 @@ def run_study(cfg: MapsConfig) -> dict[str, Any]:
                 run_id=run_id,
                 background=False,
                 table=False,
-                progress=lambda stats, rec, done=done: bar.update(done + stats.throws),
+                progress=progress,
             )
             done = n
             ctrl.refit()  # the map shows the model of all n throws

@@ -328,13 +328,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         f" {'ceiling':>8} {'to 90% of ceiling':>22} {'of ceiling':>10}"
     )
     print(head)
-    for eps, s in summary.items():
+    for label, row in summary.items():
         for k in keys:
-            r = s[k]
+            r = row[k]
             lo, hi = r["throws_to_90_ci"]
             clo, chi = r["throws_to_90c_ci"]
             print(
-                f"{eps:>8} {k:>10} {r['throws_to_90']:>8.0f} ({lo:>5.0f}-{hi:<5.0f})"
+                f"{label:>8} {k:>10} {r['throws_to_90']:>8.0f} ({lo:>5.0f}-{hi:<5.0f})"
                 f"    {r['final_mean']:.3f} +/- {r['final_std']:.3f}"
                 f" {r['ceiling']:>8.3f} {r['throws_to_90c']:>8.0f} ({clo:>5.0f}-{chi:<5.0f})"
                 f" {r['of_ceiling']:>10.3f}"

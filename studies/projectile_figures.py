@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -55,7 +56,7 @@ def trajectories(cell: ProjectileCell, path: Path) -> None:
     fig = Figure(figsize=(7.5, 3.6), dpi=110, layout="constrained")
     ax = fig.add_subplot(1, 1, 1)
     ax.fill_between([-0.2, 0.2], [-0.012, -0.012], [0.0, 0.0], color="0.6", label="belt")
-    wall = dict(color="0.25", lw=3)
+    wall: dict[str, Any] = {"color": "0.25", "lw": 3}
     ax.plot([c.bucket_near, c.bucket_near], [c.rim_height, c.rim_height - 0.12], **wall)
     ax.plot([c.bucket_far, c.bucket_far], [c.rim_height, c.rim_height - 0.12], **wall)
     ax.plot([c.bucket_near, c.bucket_far], [c.rim_height - 0.12] * 2, label="bucket", **wall)

@@ -174,10 +174,10 @@ def make_figures(rows: list[dict[str, Any]], seed: int, folder: Path) -> dict[st
     try:
         import cv2
 
-        view = cell.bucket_view(
+        bucket = cell.bucket_view(
             rng=np.random.default_rng(seed), width=400, height=300, noise_std=0.5
         )
-        cv2.imwrite(str(folder / "bucket.png"), view, [cv2.IMWRITE_PNG_COMPRESSION, 9])
+        cv2.imwrite(str(folder / "bucket.png"), bucket, [cv2.IMWRITE_PNG_COMPRESSION, 9])
     except ImportError:  # pragma: no cover - sims.bucket_view is optional here
         pass
     return picked

@@ -81,6 +81,10 @@ class ProbabilityEI(AcquisitionFunction):
         self.contexts = contexts.to(torch.float64).reshape(incumbents.shape[0], -1)
         self.incumbents = incumbents.to(torch.float64).reshape(-1)
 
+    def incumbent_of(self, flat: Tensor) -> Tensor:
+        """The incumbent of each point's context, for joint points ``b x d``: shape ``b``."""
+        return _incumbent_of(flat, self.contexts, self.incumbents)
+
     @t_batch_mode_transform(expected_q=1)  # type: ignore[arg-type]
     def forward(self, X: Tensor) -> Tensor:
         """Evaluate EI at each of the ``b`` points."""

@@ -55,6 +55,9 @@ class Controller:
             every refit also fit a :class:`~bothrow.models.cycle.CycleTimeModel` on the cycle
             times the outcomes carried, attached to the model as its ``cycle``.
         floor: ``fastest-above``'s success floor (0.95 when None); only with that objective.
+        max_data: Train on at most this many known outcomes, the most recent (None: all). It
+            bounds the cost of a refit however long the line runs (a fit is linear in the
+            training-set size); the outcomes before the window stay in the log.
 
     Example:
         >>> ctrl = Controller.preset("paper", seed=0)
@@ -75,11 +78,17 @@ class Controller:
         initial_design: int = 0,
         objective: str | Objective | None = None,
         floor: float | None = None,
+        max_data: int | None = None,
     ) -> None:
         if int(refit_every) < 0:
             raise InvalidInput(f"refit_every={refit_every!r} must be >= 0")
         if int(initial_design) < 0:
             raise InvalidInput(f"initial_design={initial_design!r} must be >= 0")
+        if max_data is not None and (
+            isinstance(max_data, bool) or int(max_data) != max_data or int(max_data) < 1
+        ):
+            raise InvalidInput(f"max_data={max_data!r} must be an integer >= 1 (or None: all)")
+        self.max_data = None if max_data is None else int(max_data)
         self.space = space
         self.model = model
         self.acquisition = acquisition
@@ -102,6 +111,9 @@ class Controller:
         self._cycle: list[float] = []
         self._y: list[float] = []
         self._side: list[float] = []
+        self._start = 0
+        # The model the next fit starts from, when not the current one (after an adaptation).
+        self._next_model: SuccessModel | None = None
         self.n_unknown = 0
         self._since_refit = 0
         self.last_refit_seconds: float | None = None
@@ -166,14 +178,30 @@ class Controller:
 
     @property
     def n_observations(self) -> int:
-        """Number of known outcomes observed (the training set size)."""
+        """Number of known outcomes observed (all of them, inside the training window or not)."""
         return len(self._y)
 
-    def training_data(self) -> tuple[Tensor, Tensor]:
-        """The training set in the unit cube: ``X`` (``n x d``) and ``y`` (``n``)."""
+    @property
+    def window_start(self) -> int:
+        """Index of the first known outcome the model is trained on (0 until :meth:`adapt`)."""
+        return self._start
+
+    def training_data(self, n: int | None = None) -> tuple[Tensor, Tensor]:
+        """The training set in the unit cube: ``X`` (``m x d``) and ``y`` (``m``).
+
+        Args:
+            n: Take the known outcomes before index ``n`` only (all by default): a snapshot
+                that later observations do not change.
+
+        The set starts at :attr:`window_start` (after an adaptation to a detected change the
+        outcomes before it are no longer trained on) and holds at most ``max_data`` outcomes,
+        the most recent.
+        """
         d = self.space.dim
-        X = np.asarray(self._X, dtype=np.float64).reshape(-1, d)
-        return torch.as_tensor(X), torch.as_tensor(np.asarray(self._y, dtype=np.float64))
+        start, end = self._window(n)
+        X = np.asarray(self._X[start:end], dtype=np.float64).reshape(-1, d)
+        y = np.asarray(self._y[start:end], dtype=np.float64)
+        return torch.as_tensor(X), torch.as_tensor(y)
 
     def _context_unit(self, context: Any) -> Tensor:
         s = self.space.context.validate(context)
@@ -218,33 +246,85 @@ class Controller:
 
     # -- fitting ------------------------------------------------------------------------------
 
-    def cycle_times(self) -> Tensor:
-        """Cycle time of each known outcome, s (``n``; NaN where the cell reported none)."""
-        return torch.as_tensor(np.asarray(self._cycle, dtype=np.float64))
+    def cycle_times(self, n: int | None = None) -> Tensor:
+        """Cycle times of the outcomes :meth:`training_data` holds, s (``m``; NaN where none)."""
+        start, end = self._window(n)
+        return torch.as_tensor(np.asarray(self._cycle[start:end], dtype=np.float64))
 
-    def miss_sides(self) -> Tensor:
-        """Side of each known outcome (``n``): -1 short, +1 long, 0 success or side unknown."""
-        return torch.as_tensor(np.asarray(self._side, dtype=np.float64))
+    def miss_sides(self, n: int | None = None) -> Tensor:
+        """Sides of the outcomes :meth:`training_data` holds (``m``): -1 short, +1 long, 0 else."""
+        start, end = self._window(n)
+        return torch.as_tensor(np.asarray(self._side[start:end], dtype=np.float64))
+
+    def _window(self, n: int | None) -> tuple[int, int]:
+        """``[start, end)`` of the known outcomes trained on, in a snapshot of the first ``n``."""
+        end = len(self._y) if n is None else int(n)
+        start = min(self._start, end)
+        if self.max_data is not None:
+            start = max(start, end - self.max_data)
+        return start, end
+
+    def adapt(self, start: int, mode: str = "transfer") -> None:
+        """Adapt to a change of the cell first seen at known outcome index ``start``.
+
+        From now on the model is trained on the outcomes from ``start`` on only, and the next
+        fit starts afresh (the current model and its table stay in use until it lands):
+
+        * ``"window"``: from the current model's hyper-parameters (lengthscales, output scale,
+          mean), with no memory of its posterior;
+        * ``"transfer"``: the same, with the current model's posterior mean as the prior mean,
+          so that the new model learns how the changed cell differs from the old one;
+        * ``"none"``: nothing changes.
+
+        A model that cannot start afresh (:meth:`~bothrow.models.gp.GPClassifier.restarted`
+        missing or not implemented) keeps warm-starting from itself, on the window.
+
+        Raises:
+            InvalidInput: For an unknown mode or a start outside ``[0, n_observations]``.
+        """
+        from bothrow.drift import ADAPTATIONS
+
+        if mode not in ADAPTATIONS:
+            raise InvalidInput(f"adaptation {mode!r} is not one of {', '.join(ADAPTATIONS)}")
+        if not 0 <= int(start) <= self.n_observations:
+            raise InvalidInput(f"adaptation start={start!r} is outside [0, {self.n_observations}]")
+        if mode == "none":
+            return
+        self._start = int(start)
+        restarted = getattr(self.model, "restarted", None)
+        if restarted is None:
+            return
+        try:
+            self._next_model = restarted(transfer=mode == "transfer")
+        except NotImplementedError:
+            self._next_model = None
 
     @single_threaded
-    def fit_model(self, X: Tensor, y: Tensor, seed: int) -> SuccessModel:
+    def fit_model(self, X: Tensor, y: Tensor, seed: int, n: int | None = None) -> SuccessModel:
         """Fit a new model on ``X``, ``y`` warm-started from the current one (no state change).
 
-        A model that uses the side of a miss (``uses_sides``) also gets the sides of the first
-        ``len(y)`` outcomes (:meth:`miss_sides`).
-        """
-        if getattr(self.model, "uses_sides", False):
-            side = self.miss_sides()[: y.shape[0]]
-            model = self.model.fitted(X, y, seed=seed, side=side)  # type: ignore[call-arg]
-        else:
-            model = self.model.fitted(X, y, seed=seed)
-        if self.objective.needs_cycle_time:
-            model.cycle = self._fit_cycle(X, seed)
-        return model
+        A model that uses the side of a miss (``uses_sides``) also gets the sides of the same
+        outcomes (:meth:`miss_sides`).
 
-    def _fit_cycle(self, X: Tensor, seed: int) -> CycleTimeModel | None:
-        """The cycle-time model on the first ``len(X)`` outcomes (None without cycle times)."""
-        T = self.cycle_times()[: X.shape[0]]
+        Args:
+            X: Inputs, ``training_data(n)[0]``.
+            y: Labels, ``training_data(n)[1]``.
+            seed: Seed of the fit.
+            n: The snapshot ``X`` and ``y`` were taken from (None: all outcomes so far).
+        """
+        model = self.model if self._next_model is None else self._next_model
+        if getattr(model, "uses_sides", False):
+            side = self.miss_sides(n)
+            new = model.fitted(X, y, seed=seed, side=side)  # type: ignore[call-arg]
+        else:
+            new = model.fitted(X, y, seed=seed)
+        if self.objective.needs_cycle_time:
+            new.cycle = self._fit_cycle(X, seed, n)
+        return new
+
+    def _fit_cycle(self, X: Tensor, seed: int, n: int | None = None) -> CycleTimeModel | None:
+        """The cycle-time model on the outcomes of ``X`` (None without cycle times)."""
+        T = self.cycle_times(n)[: X.shape[0]]
         if not bool((~torch.isnan(T)).any()):
             log.warning(
                 "no cycle times reported yet: the %s objective acts as success", self.objective.name
@@ -264,7 +344,7 @@ class Controller:
             Whether the new model was installed.
         """
         self._since_refit = 0
-        if not self._y:
+        if self.n_observations <= self._start:
             return False
         X, y = self.training_data()
         seed = int(self.rng.integers(2**31))
@@ -282,6 +362,8 @@ class Controller:
             return False
         self.last_refit_seconds = time.perf_counter() - start
         self.model = model
+        self.table = None
+        self._next_model = None
         self.refit_count += 1
         log.debug("refit %s on %d throws in %.3f s", model.name, len(y), self.last_refit_seconds)
         return True
@@ -301,6 +383,7 @@ class Controller:
         self.table = None
         self.model = model
         self.table = table
+        self._next_model = None
         self.refit_count += 1
         if seconds is not None:
             self.last_refit_seconds = float(seconds)

@@ -34,6 +34,7 @@ Example:
 
 from __future__ import annotations
 
+import bisect
 import contextlib
 import logging
 import math
@@ -41,6 +42,7 @@ import signal
 import threading
 import time
 import warnings
+from array import array
 from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -51,6 +53,7 @@ import torch
 
 from bothrow import _defaults
 from bothrow._threads import one_thread
+from bothrow.drift import ADAPTATIONS, DEFAULT_ADAPT, BernoulliCusum, Detection
 from bothrow.errors import FitWarning, InvalidInput
 from bothrow.models.base import SuccessModel
 from bothrow.store import Store, ThrowRecord
@@ -65,6 +68,7 @@ __all__ = [
     "Paced",
     "Refitter",
     "interrupt_after_throw",
+    "resume_adaptation",
     "run",
 ]
 
@@ -114,6 +118,9 @@ class LoopStats:
         time_s: Total time per phase of :data:`PHASES` over this session's throws, s.
         background_fit_s: Time the background worker spent fitting, s.
         background_table_s: Time the background worker spent building tables, s.
+        detections: Changes of the cell detected in this session (:mod:`bothrow.drift`).
+        adaptation: What the loop does after a detection (``transfer``, ``window``, ``none``;
+            ``""`` when it does not test for changes).
     """
 
     run_id: int
@@ -139,6 +146,8 @@ class LoopStats:
     time_s: dict[str, float] = field(default_factory=lambda: dict.fromkeys(PHASES, 0.0))
     background_fit_s: float = 0.0
     background_table_s: float = 0.0
+    detections: list[Detection] = field(default_factory=list)
+    adaptation: str = ""
     _recent: deque[int] = field(default_factory=deque, repr=False)
 
     @property
@@ -178,6 +187,18 @@ class LoopStats:
             f"{'-' if math.isnan(rate) else f'{100 * rate:.0f}%'}, misses {self.misses}, "
             f"unknown {self.unknown}, refits {self.refits} (last {refit}, n={self.model_n}), "
             f"backlog {self.backlog}{bound}, waited {self.waits}x ({self.wait_s:.1f} s)"
+            + self._changes()
+        )
+
+    def _changes(self) -> str:
+        if not self.adaptation:
+            return ""
+        if not self.detections:
+            return ", changes 0"
+        last = self.detections[-1]
+        return (
+            f", changes {len(self.detections)} (last at throw {last.seq}, from "
+            f"{last.change_seq}; {self.adaptation})"
         )
 
     def split_line(self) -> str:
@@ -278,7 +299,7 @@ class Refitter:
     def _start(self) -> None:
         self._pending = False
         n = int(self.controller.n_observations)
-        if n == 0:
+        if n <= int(self.controller.window_start):
             return
         seed = int(self.rng.integers(2**31))
         if self.background:
@@ -305,10 +326,9 @@ class Refitter:
         ctrl = self.controller
         start = time.perf_counter()
         try:
-            # The controller's lists only grow, so the first n rows are a consistent snapshot.
-            X, y = ctrl.training_data()
-            X, y = X[:n], y[:n]
-            model = ctrl.fit_model(X, y, seed)
+            # The controller's lists only grow, so the rows before n are a consistent snapshot.
+            X, y = ctrl.training_data(n)
+            model = ctrl.fit_model(X, y, seed, n)
             if not model.is_fitted:
                 raise RuntimeError("the fit returned an unfitted model")
         except Exception as exc:  # noqa: BLE001 - any numerical failure must not stop the cell
@@ -546,6 +566,63 @@ def _detect_seconds(outcome: Outcome, throw_s: float) -> float | None:
     return None
 
 
+def _adapt(
+    found: Detection,
+    start: int,
+    mode: str,
+    controller: Any,
+    refitter: Refitter,
+    store: Store,
+    run_id: int,
+) -> float:
+    """Log a detection and adapt to it; returns the seconds the loop waited for the new model."""
+    log.warning("%s; adaptation: %s", found.describe(), mode)
+    store.record_detection(run_id, found.seq, found.change_seq, mode, found.evidence())
+    if mode == "none":
+        return 0.0
+    t0 = time.perf_counter()
+    # A fit in flight works on the old window: let it land before the window moves.
+    refitter.wait()
+    controller.adapt(start, mode)
+    refitter.request()
+    refitter.wait_for(int(controller.n_observations))
+    return time.perf_counter() - t0
+
+
+def resume_adaptation(controller: Any, store: Store, run_id: int, offset: int = 0) -> bool:
+    """Put a resumed run's controller back in the state its last adaptation left it in.
+
+    A resumed controller is fed every stored throw of the run (:meth:`Store.warm_start`); if
+    the loop had adapted to a detected change, the training window starts again at the
+    change, and a ``transfer`` adaptation's base model is refitted on the throws before it.
+
+    Args:
+        controller: The controller, fed the run's throws (after ``offset`` known outcomes
+            from elsewhere, e.g. a warm start from another run).
+        store: The store.
+        run_id: The run.
+        offset: Known outcomes the controller held before the run's throws.
+
+    Returns:
+        Whether an adaptation was replayed.
+    """
+    adapted = [d for d in store.detections(run_id) if d["adaptation"] in ("transfer", "window")]
+    if not adapted:
+        return False
+    last = adapted[-1]
+    start = int(offset) + sum(
+        1 for r in store.iter_throws(run_id) if r.seq < last["change_seq"] and r.outcome != -1
+    )
+    start = min(start, int(controller.n_observations))
+    if last["adaptation"] == "transfer" and start > 0:
+        X, y = controller.training_data(start)
+        seed = int(controller.rng.integers(2**31))
+        controller.install(controller.fit_model(X, y, seed, start))
+    controller.adapt(start, last["adaptation"])
+    log.info("resumed the %s adaptation from throw %d", last["adaptation"], last["change_seq"])
+    return True
+
+
 def run(
     cell: Any,
     controller: Any,
@@ -565,6 +642,8 @@ def run(
     wait_at_end: bool = False,
     window: int = 50,
     max_staleness: int | None = DEFAULT_MAX_STALENESS,
+    detector: BernoulliCusum | None = None,
+    adapt: str | None = DEFAULT_ADAPT,
 ) -> LoopStats:
     """Run the online learning loop on ``cell`` until the budget is spent or it is stopped.
 
@@ -589,6 +668,12 @@ def run(
         max_staleness: The most known outcomes a deciding model may be behind the log; at the
             bound the loop waits for the refit in flight (None: never wait). A bound below
             ``refit_every - 1`` acts as ``refit_every - 1``, the schedule's own lag.
+        detector: The change test (:class:`~bothrow.drift.BernoulliCusum` with its defaults
+            when None), fed each known outcome with the deciding model's prediction.
+        adapt: What to do when it detects a change (each detection is logged in the store
+            either way): ``"transfer"`` (default) or ``"window"`` train from the estimated
+            change on (see :meth:`~bothrow.controller.Controller.adapt`; the loop waits for
+            that first fit), ``"none"`` only logs; None does not test for changes at all.
 
     Returns:
         The session's :class:`LoopStats`.
@@ -601,6 +686,10 @@ def run(
     if throws is not None and int(throws) < 0:
         raise InvalidInput(f"throws={throws!r} must be >= 0")
     bound = _check_staleness(max_staleness)
+    if adapt is not None and adapt not in ADAPTATIONS:
+        raise InvalidInput(f"adapt={adapt!r} is not one of {', '.join(ADAPTATIONS)} (or None)")
+    if adapt is not None and detector is None:
+        detector = BernoulliCusum()
     if run_id is None:
         run_id = store.start_run(config or {}, controller.space)
     stop = stop or threading.Event()
@@ -612,7 +701,12 @@ def run(
         first_seq=store.next_seq(run_id),
         window=window,
         max_staleness=bound,
+        adaptation=adapt or "",
     )
+    # Sequence numbers of this session's known outcomes, in the controller's order: a
+    # detection's estimated change (a seq) becomes an index into the controller's data.
+    known_seqs = array("q")
+    known_offset = int(controller.n_observations)
     space = controller.space
     model_name = getattr(controller.model, "name", "")
     acq_name = getattr(controller.acquisition, "name", "")
@@ -710,7 +804,21 @@ def run(
                 stats.time_s[phase] += float(v or 0.0)
             refit_s, table_s = 0.0, 0.0
             controller.observe(s, action, outcome, refit=False)
-            if outcome.known:
+            adapted = False
+            if outcome.known and detector is not None and adapt is not None:
+                known_seqs.append(rec.seq)
+                found = detector.update(
+                    rec.seq, p, outcome.code, model_n - int(controller.window_start)
+                )
+                if found is not None:
+                    start = known_offset + bisect.bisect_left(known_seqs, found.change_seq)
+                    refit_s += _adapt(found, start, adapt, controller, refitter, store, run_id)
+                    stats.detections.append(found)
+                    _sync(stats, refitter)
+                    # The adaptation's fit already holds this outcome.
+                    adapted = adapt != "none"
+                    since = 0
+            if outcome.known and not adapted:
                 since += 1
                 if every and since >= every:
                     since = 0

@@ -22,6 +22,7 @@ import numpy as np
 
 from bothrow.space import Space, paper_space
 from bothrow.types import Outcome
+from sims.drift import Drift, as_drift, drifted
 from sims.motion import ThrowMove
 
 __all__ = ["ProjectileCell", "ProjectileConfig"]
@@ -99,8 +100,12 @@ class ProjectileCell:
 
     Args:
         seed: Seed or generator for contexts and release delays.
-        config: Geometry and physics.
+        config: Geometry and physics (before any drift).
         space: Context and action spaces (the paper preset by default).
+        drift: A drift scenario (:class:`~sims.drift.Drift`, or ``KIND@THROW`` such as
+            ``"step-delay@1000"``): the cell changes from that throw on. None: it never does.
+        drift_size: Size of the drift (s or m; the kind's default when None).
+        drift_throws: Length of a ``ramp-delay`` drift, throws (2,000 when None).
 
     Example:
         >>> cell = ProjectileCell(seed=0)
@@ -116,9 +121,18 @@ class ProjectileCell:
         seed: int | np.random.Generator | None = None,
         config: ProjectileConfig | None = None,
         space: Space | None = None,
+        drift: Drift | str | None = None,
+        drift_size: float | None = None,
+        drift_throws: int | None = None,
     ) -> None:
         self.rng = np.random.default_rng(seed)
-        self.config = config or ProjectileConfig()
+        #: The cell before any drift.
+        self.base_config = config or ProjectileConfig()
+        self.drift = as_drift(drift, drift_size, drift_throws)
+        #: Throws made so far (a drift counts from them).
+        self.throws_made = 0
+        #: The cell as the next throw meets it.
+        self.config = drifted(self.base_config, self.drift, 1)
         self.space = space or paper_space()
         #: Stones at rest in the bucket (dicts for :func:`sims.bucket_view.render_bucket`).
         self.bucket: list[dict[str, Any]] = []
@@ -128,6 +142,11 @@ class ProjectileCell:
     def next_object(self) -> float:
         """Draw the next object's lateral position, uniform over the context box, m."""
         return float(self.space.context.sample(self.rng)[0])
+
+    def advance(self, throws: int) -> None:
+        """Count ``throws`` more throws as made (a resumed run's earlier throws) for the drift."""
+        self.throws_made += int(throws)
+        self.config = drifted(self.base_config, self.drift, self.throws_made + 1)
 
     def landing(self, S: Any, A: Any, delay: Any) -> np.ndarray:
         """Lateral position where the object's centre crosses the rim plane, m.
@@ -199,6 +218,11 @@ class ProjectileCell:
         The outcome's ``cycle_time`` is the move's (:meth:`sims.motion.ThrowMove.cycle_time`)
         with the delay this throw drew.
         """
+        outcome = self._throw(context, action)
+        self.advance(1)
+        return outcome
+
+    def _throw(self, context: Any, action: Any) -> Outcome:
         s = float(self.space.context.validate(context)[0])
         a = self.space.action.validate(action)
         delay = float(self.config.move.sample_delay(self.rng))

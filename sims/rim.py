@@ -46,6 +46,7 @@ import pymunk
 from bothrow.errors import InvalidInput
 from bothrow.space import Space, paper_space
 from bothrow.types import Outcome
+from sims.drift import Drift, as_drift, drifted
 from sims.motion import ThrowMove
 
 __all__ = ["REASONS", "RimCell", "RimConfig", "ThrowDraw", "ThrowTrace"]
@@ -291,8 +292,13 @@ class RimCell:
 
     Args:
         seed: Seed or generator for contexts, stones, delays and release disturbances.
-        config: The world (the defaults match :class:`~sims.projectile.ProjectileConfig`'s bucket).
+        config: The world (the defaults match :class:`~sims.projectile.ProjectileConfig`'s bucket),
+            before any drift.
         space: Context and action spaces (the paper preset by default).
+        drift: A drift scenario (:class:`~sims.drift.Drift`, or ``KIND@THROW`` such as
+            ``"bucket@500"``): the cell changes from that throw on. None: it never does.
+        drift_size: Size of the drift (s or m; the kind's default when None).
+        drift_throws: Length of a ``ramp-delay`` drift, throws (2,000 when None).
 
     Raises:
         InvalidInput: If the step lets the fastest stone tunnel through a wall.
@@ -312,9 +318,18 @@ class RimCell:
         seed: int | np.random.Generator | None = None,
         config: RimConfig | None = None,
         space: Space | None = None,
+        drift: Drift | str | None = None,
+        drift_size: float | None = None,
+        drift_throws: int | None = None,
     ) -> None:
         self.rng = np.random.default_rng(seed)
-        self.config = config or RimConfig()
+        #: The world before any drift.
+        self.base_config = config or RimConfig()
+        self.drift = as_drift(drift, drift_size, drift_throws)
+        #: Throws made so far (a drift counts from them).
+        self.throws_made = 0
+        #: The world as the next throw meets it.
+        self.config = drifted(self.base_config, self.drift, 1)
         self.space = space or paper_space()
         self.bucket: list[dict[str, Any]] = []
         #: Stones that missed short or long, where they came down (shown with an apron).
@@ -501,6 +516,18 @@ class RimCell:
         """Draw the next object's lateral position, uniform over the context box, m."""
         return float(self.space.context.sample(self.rng)[0])
 
+    def advance(self, throws: int) -> None:
+        """Count ``throws`` more throws as made (a resumed run's earlier throws) for the drift."""
+        self.throws_made += int(throws)
+        before = self.config
+        self.config = drifted(self.base_config, self.drift, self.throws_made + 1)
+        if (before.bucket_near, before.bucket_far) != (
+            self.config.bucket_near,
+            self.config.bucket_far,
+        ):
+            self._clear()
+            self._world, self._rim = self._build_world()
+
     def throw(self, context: Any, action: Any) -> Outcome:
         """Throw one stone (drawn from the cell's generator) and return its outcome.
 
@@ -533,6 +560,7 @@ class RimCell:
                 x = self.config.bucket_near if side < 0 else self.config.bucket_far
             stone = {"x": float(x), "seed": len(self.missed), "side": side}
             self.missed.append({**stone, "vertices": d["stone_vertices"]})
+        self.advance(1)
         return outcome
 
     def draw(self, rng: np.random.Generator | None = None) -> ThrowDraw:

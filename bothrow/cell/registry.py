@@ -10,6 +10,7 @@ so a third party can add a world without touching bothrow.
 
 from __future__ import annotations
 
+import inspect
 from pathlib import Path
 from typing import Any
 
@@ -43,7 +44,9 @@ def open_cell(spec: str, seed: int | None = None, **options: Any) -> Any:
     """Open a cell from a spec string.
 
     Args:
-        spec: ``sim:NAME`` for a registered simulator (``sim:projectile``, ``sim:rim``);
+        spec: ``sim:NAME`` for a registered simulator (``sim:projectile``, ``sim:rim``),
+            optionally with options of its constructor, ``sim:NAME:KEY=VALUE,...``
+            (``sim:projectile:drift=step-delay@1000``; numbers are read as int, then float);
             ``emulator:HOST:PORT`` for a :class:`~bothrow.cell.real.RealCell` wired to a
             running ``bothrow emulate`` (robot on ``PORT``, camera on ``PORT + 1``, conveyor on
             ``PORT + 2``); ``abb:HOST:PORT`` for the real cell (robot at ``HOST:PORT``; the
@@ -64,7 +67,16 @@ def open_cell(spec: str, seed: int | None = None, **options: Any) -> Any:
     """
     kind, _, rest = spec.partition(":")
     if kind == "sim" and rest:
-        return load_sim(rest)(seed=seed, **options)
+        from bothrow.presets import parse_spec
+
+        name, spec_options = parse_spec(rest)
+        factory = load_sim(name)
+        kwargs = {**spec_options, **options}
+        try:
+            inspect.signature(factory).bind(seed=seed, **kwargs)
+        except TypeError as exc:
+            raise InvalidInput(f"cell spec {spec!r}: {exc}") from None
+        return factory(seed=seed, **kwargs)
     if kind in ("emulator", "abb"):
         host, _, port = rest.rpartition(":")
         # An IPv6 host may come bracketed, as in a URL: emulator:[::1]:7000.

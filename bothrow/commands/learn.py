@@ -6,6 +6,10 @@ Examples::
     bothrow learn --store throws.db --resume          # continue the latest run after a crash
     bothrow learn --cell emulator:127.0.0.1:5000 --camera tcp://127.0.0.1:5001 --store line.db
 
+The loop tests every throw's outcome against the model's prediction for a change of the cell
+(``--adapt``, see :mod:`bothrow.drift`); a detection is logged in the store and shown in the
+progress line, and by default the model then learns how the changed cell differs from the old.
+
 ``--throws N`` is the length of the *run*: a resumed run continues until it holds ``N`` throws.
 A resumed run keeps its configuration (cell, preset, seed, schedule) and its sequence numbers,
 and its controller is re-trained from the stored throws before the first decision.
@@ -89,6 +93,16 @@ def register(sub: argparse._SubParsersAction) -> None:
         help=(
             "a decision uses a model at most K known outcomes behind the log; at the bound the "
             f"loop waits for the refit in flight (default {MAX_STALENESS}; 'none': never wait)"
+        ),
+    )
+    p.add_argument(
+        "--adapt",
+        choices=("transfer", "window", "none", "off"),
+        default="transfer",
+        help=(
+            "after a detected change of the cell: learn the difference from the old model "
+            "(transfer, default), learn afresh from the change (window), only log it (none); "
+            "off: do not test for changes"
         ),
     )
     p.add_argument("--no-table", action="store_true", help="never tabulate decisions")
@@ -196,6 +210,7 @@ def _config(args: argparse.Namespace, preset: str) -> dict[str, Any]:
         "table": not args.no_table,
         "table_size": args.table_size,
         "max_staleness": getattr(args, "max_staleness", _default_staleness()),
+        "adapt": args.adapt,
         "pace": args.pace,
         "warm_start": args.warm_start,
         "evidence": _evidence_dir(args),
@@ -276,7 +291,7 @@ def _run(args: argparse.Namespace) -> int:
     from bothrow.commands._common import existing_store
     from bothrow.controller import Controller
     from bothrow.errors import InvalidInput, StoreError
-    from bothrow.loop import Paced, interrupt_after_throw, run
+    from bothrow.loop import Paced, interrupt_after_throw, resume_adaptation, run
     from bothrow.space import named_space, paper_space
     from bothrow.store import Store
 
@@ -363,7 +378,13 @@ def _run(args: argparse.Namespace) -> int:
         warm = config.get("warm_start")
         if warm is not None:
             store.warm_start(ctrl, int(warm), refit=False)
+        offset = ctrl.n_observations
         fed = store.warm_start(ctrl, run_id, refit=False) if run_id is not None else 0
+        if run_id is not None:
+            resume_adaptation(ctrl, store, run_id, offset)
+            advance = getattr(cell, "advance", None)
+            if callable(advance):  # a drifting simulator goes on from the run's throw count
+                advance(first - 1)
         if ctrl.n_observations:
             ctrl.refit()
         if run_id is not None:
@@ -383,6 +404,7 @@ def _run(args: argparse.Namespace) -> int:
                 flush=True,
             )
         remaining = None if total is None else int(total) - (first - 1)
+        adapt = str(config.get("adapt", "transfer"))
         if config.get("pace"):
             cell = Paced(cell, float(config["pace"]))
         if args.dashboard is not None:
@@ -405,6 +427,7 @@ def _run(args: argparse.Namespace) -> int:
                 table_size=int(config.get("table_size", 101)),
                 seed=_derived_seed(seed, run_id, first, 3),
                 max_staleness=config.get("max_staleness", _default_staleness()),
+                adapt=None if adapt == "off" else adapt,
                 stop=stop,
                 progress=progress,
             )

@@ -55,7 +55,7 @@ from torch import Tensor
 from bothrow.errors import InvalidInput
 from bothrow.models.base import SuccessModel, as_tensor, normal_cdf, probit_probability
 
-__all__ = ["GPClassifier", "GPPriors", "farthest_point_subset"]
+__all__ = ["GPClassifier", "GPPriors", "TransferGP", "farthest_point_subset"]
 
 log = logging.getLogger(__name__)
 
@@ -333,6 +333,43 @@ class GPClassifier(ApproximateGPyTorchModel, SuccessModel):
         }
         return new
 
+    def options(self) -> dict[str, Any]:
+        """The constructor's options of this classifier (to build another like it)."""
+        return {
+            "max_inducing": self.max_inducing,
+            "kernel": self.kernel,
+            "maxiter": self.maxiter,
+            "warm_maxiter": self.warm_maxiter,
+        }
+
+    def restarted(self, transfer: bool = False) -> GPClassifier:
+        """An unfitted classifier with this one's hyper-parameters and none of its posterior.
+
+        What a model becomes after a detected change of the cell
+        (:meth:`~bothrow.controller.Controller.adapt`): its first fit starts from the prior
+        over the latent, keeping the lengthscales and output scale learnt so far.
+
+        Args:
+            transfer: Make this model's posterior mean the new one's prior mean
+                (:class:`TransferGP`): the new GP learns the difference between the changed
+                cell and the one this model knew, and its constant mean starts at 0.
+        """
+        gp = _LatentGP(
+            torch.full((1, self.dim), 0.5, dtype=torch.float64),
+            self.kernel,
+            TRANSFER_PRIORS if transfer else self.priors,
+        )
+        gp.covar_module.load_state_dict(self.model.covar_module.state_dict())
+        if not transfer:
+            gp.mean_module.load_state_dict(self.model.mean_module.state_dict())
+        new = (
+            TransferGP(self.dim, self, **self.options(), _gp=gp)
+            if transfer
+            else GPClassifier(self.dim, **self.options(), _gp=gp)
+        )
+        new._fitted = False
+        return new
+
     # -- prediction -----------------------------------------------------------------------------
 
     def latent(self, X: Tensor) -> tuple[Tensor, Tensor]:
@@ -428,6 +465,49 @@ class GPClassifier(ApproximateGPyTorchModel, SuccessModel):
     def __repr__(self) -> str:
         n = self.train_inputs[0].shape[0]
         return f"GPClassifier(dim={self.dim}, n={n}, fitted={self._fitted})"
+
+
+#: Priors of a :class:`TransferGP`'s residual: its constant starts at 0 (no change), and the
+#: output scale keeps its wide prior, as a change may turn successes into misses.
+TRANSFER_PRIORS = GPPriors(mean=(0.0, 1.0))
+
+
+class TransferGP(GPClassifier):
+    """A GP classifier whose prior mean is another fitted model's posterior mean.
+
+    After a change of the cell the old model still knows most of the problem (where the bucket
+    is, how the throw scales with the context); the new GP is fitted on the changed cell's
+    throws only and learns the residual, the difference between the two cells, on the probit
+    scale. A Thompson sample (:meth:`sample_path`) draws the residual and keeps the base's mean.
+
+    Args:
+        dim: Input dimension.
+        base: The fitted model whose posterior mean is the prior mean (frozen).
+        **options: The options of :class:`GPClassifier` (``max_inducing``, ``kernel``,
+            ``maxiter``, ``warm_maxiter``).
+    """
+
+    priors = TRANSFER_PRIORS
+
+    def __init__(self, dim: int, base: SuccessModel, **options: Any) -> None:
+        super().__init__(dim, **options)
+        self.base = base
+
+    def prior_mean(self, X: Tensor) -> Tensor:
+        """The base model's posterior mean of the latent at ``X`` (``batch x d``)."""
+        return self.base.latent(X)[0]
+
+    def fitted(self, X: Tensor, y: Tensor, seed: int = 0) -> TransferGP:
+        """Fit the residual to ``X``, ``y`` (see :meth:`GPClassifier.fitted`); the base stays."""
+        X, y = self._check_data(X, y)
+        del seed
+
+        def make(gp: _LatentGP) -> GPClassifier:
+            return TransferGP(self.dim, self.base, **self.options(), _gp=gp)
+
+        new = self._fit_into(make, X, y)
+        assert isinstance(new, TransferGP)
+        return new
 
 
 @torch.no_grad()

@@ -506,6 +506,14 @@ class PhysicsGP(GPClassifier):
         assert isinstance(new, PhysicsGP)
         return new
 
+    def restarted(self, transfer: bool = False) -> GPClassifier:
+        """Not available: the particle posterior is its own account of a changed cell.
+
+        Raises:
+            NotImplementedError: Always (an adaptation keeps warm-starting this model).
+        """
+        raise NotImplementedError("a physics-informed model does not start afresh")
+
     def sample_prior_mean(self, generator: torch.Generator) -> Callable[[Tensor], Tensor]:
         """The physics of one particle drawn from the posterior, on the probit scale.
 

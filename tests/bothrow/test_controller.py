@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+import torch
 
 from bothrow import Controller, InvalidInput, Outcome
 from bothrow.errors import FitWarning
@@ -173,3 +174,22 @@ def test_gp_preset_is_ucb_with_256_inducing_points():
         gp.observe(s, a, r)
         ucb.observe(s, b, r)
     assert Controller.preset("gp", seed=4, max_inducing=64).model.max_inducing == 64
+
+
+def test_adapt_moves_the_training_window_and_validates():
+    ctrl = Controller.preset("paper", seed=0, refit_every=0)
+    rng = np.random.default_rng(0)
+    for i in range(10):
+        ctrl.observe(0.0, ctrl.space.action.sample(rng), i % 2)
+    ctrl.adapt(6, "window")
+    X, y = ctrl.training_data()
+    assert ctrl.window_start == 6 and X.shape[0] == 4
+    assert torch.equal(y, torch.tensor([0.0, 1.0, 0.0, 1.0], dtype=torch.float64))
+    X8, _ = ctrl.training_data(8)
+    assert X8.shape[0] == 2
+    ctrl.adapt(2, "none")
+    assert ctrl.window_start == 6
+    with pytest.raises(InvalidInput, match="adaptation 'reset'"):
+        ctrl.adapt(6, "reset")
+    with pytest.raises(InvalidInput, match="start=11"):
+        ctrl.adapt(11, "window")

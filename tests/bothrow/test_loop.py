@@ -263,7 +263,7 @@ class GatedFitController(Controller):
 
     release: threading.Event | None = None
 
-    def fit_model(self, X, y, seed):
+    def fit_model(self, X, y, seed, n=None):
         import sys
         import time
 
@@ -280,7 +280,7 @@ class GatedFitController(Controller):
             if self.release is not None and self.release.is_set():
                 break
             time.sleep(0.005)
-        return super().fit_model(X, y, seed)
+        return super().fit_model(X, y, seed, n)
 
 
 @pytest.mark.parametrize("k", [2, 4], ids=["K=2", "K=4"])
@@ -373,3 +373,61 @@ def test_detection_time_reported_by_the_cell_is_split_from_the_robot(store):
     stats = run(DetectingCell(ProjectileCell(seed=13)), _paper(refit_every=0), store, throws=3)
     recs = store.throws(stats.run_id)
     assert all(r.detect_s == 0.0 and r.robot_s >= 0.0 for r in recs)
+
+
+class BreaksAt:
+    """A cell on which every throw succeeds until throw ``at``, and every one misses after it."""
+
+    def __init__(self, at):
+        self.at, self.n, self.rng = at, 0, np.random.default_rng(0)
+
+    def next_object(self):
+        return float(self.rng.uniform(-0.2, 0.2))
+
+    def throw(self, s, a):
+        self.n += 1
+        return Outcome(1 if self.n < self.at else 0, "")
+
+
+def test_a_detected_change_is_logged_and_the_model_trains_from_it(store):
+    from bothrow.drift import BernoulliCusum
+
+    ctrl = _paper(seed=12, refit_every=5)
+    lines = []
+    stats = run(
+        BreaksAt(31),
+        ctrl,
+        store,
+        throws=45,
+        background=False,
+        table=False,
+        detector=BernoulliCusum(warmup=10, threshold=4.0),
+        adapt="window",
+        progress=lambda st, rec: lines.append(st.line()),
+    )
+    assert stats.detections, "the change went undetected"
+    first = stats.detections[0]
+    assert 31 <= first.change_seq <= first.seq <= 40
+    (logged, *_) = store.detections(stats.run_id)
+    assert logged["seq"] == first.seq and logged["adaptation"] == "window"
+    assert logged["evidence"]["misses"] == first.misses == first.throws
+    # The training window starts at the estimated change (every outcome here is known).
+    last = stats.detections[-1]
+    assert ctrl.window_start == last.change_seq - 1
+    X, y = ctrl.training_data()
+    assert X.shape[0] == ctrl.n_observations - ctrl.window_start and float(y.max()) == 0.0
+    assert any("changes 1 (last at throw" in line for line in lines)
+    recs = store.throws(stats.run_id)
+    assert all(ctrl.space.action.contains(np.array(r.action)) for r in recs)
+
+
+def test_no_change_is_tested_when_adapt_is_none(store):
+    ctrl = _paper(seed=13, refit_every=5)
+    stats = run(BreaksAt(16), ctrl, store, throws=30, background=False, table=False, adapt=None)
+    assert stats.detections == [] and store.detections(stats.run_id) == []
+    assert "changes" not in stats.line()
+
+
+def test_bad_adaptation_is_refused(store):
+    with pytest.raises(InvalidInput, match="adapt='forget'"):
+        run(ProjectileCell(seed=0), _paper(), store, throws=1, adapt="forget")

@@ -283,3 +283,23 @@ def test_learn_in_the_wide_box_with_an_objective_and_resume(tmp_path, capsys):
     assert _learn(tmp_path / "x.db", "--space", "huge", "--throws", "1") == 1
     assert "unknown space 'huge'" in capsys.readouterr().err
     assert not (tmp_path / "x.db").exists()
+
+
+def test_runs_shows_detected_changes_and_resume_replays_the_adaptation(tmp_path, capsys, caplog):
+    db = tmp_path / "t.db"
+    cell = "sim:projectile:drift=bucket@5,drift_size=0.05"
+    assert _learn(db, "--cell", cell, "--throws", "8", "--adapt", "window") == 0
+    with Store(db) as st:
+        assert st.run(1).config["cell"] == cell and st.run(1).config["adapt"] == "window"
+        st.record_detection(1, 8, 6, "window", {"statistic": 9.5})
+    capsys.readouterr()
+    assert main(["runs", "--store", str(db), "--json"]) == 0
+    (row,) = json.loads(capsys.readouterr().out)
+    assert row["changes"] == 1 and row["last_change"]["change_seq"] == 6
+    assert main(["runs", "--store", str(db)]) == 0
+    assert "1 (last 8 from 6, window)" in capsys.readouterr().out
+    with caplog.at_level("INFO", logger="bothrow.loop"):
+        assert _learn(db, "--resume", "--throws", "10") == 0
+    assert "resumed the window adaptation from throw 6" in caplog.text
+    with pytest.raises(SystemExit):
+        _learn(db, "--adapt", "forget")

@@ -7,7 +7,7 @@ import torch
 
 from bothrow.errors import InvalidInput
 from bothrow.models import GPClassifier
-from bothrow.models.gp import farthest_point_subset
+from bothrow.models.gp import TransferGP, farthest_point_subset
 
 
 def _boundary_data(n: int, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
@@ -190,3 +190,48 @@ def test_controller_keeps_the_last_model_when_a_fit_fails():
     with pytest.warns(FitWarning, match="keeping the last good model"):
         assert not ctrl.refit()
     assert ctrl.model is good
+
+
+def _step_data(n, seed, shift=0.0):
+    g = torch.Generator().manual_seed(seed)
+    X = torch.rand(n, 2, generator=g, dtype=torch.float64)
+    y = ((X[:, 0] - shift) > 0.5).double()
+    return X, y
+
+
+def test_restarted_keeps_the_hyperparameters_and_forgets_the_posterior():
+    X, y = _step_data(80, 0)
+    old = GPClassifier(dim=2).fitted(X, y)
+    new = old.restarted()
+    assert not new.is_fitted
+    assert torch.allclose(
+        new.model.covar_module.base_kernel.lengthscale,
+        old.model.covar_module.base_kernel.lengthscale,
+    )
+    Xn, yn = _step_data(5, 1, shift=0.3)
+    fitted = new.fitted(Xn, yn)
+    assert fitted.is_fitted and fitted.fit_info["n"] == 5
+
+
+def test_transfer_starts_from_the_old_mean_and_learns_the_difference():
+    X, y = _step_data(120, 0)
+    old = GPClassifier(dim=2).fitted(X, y)
+    new = old.restarted(transfer=True)
+    assert isinstance(new, TransferGP)
+    Q = torch.tensor([[0.1, 0.5], [0.9, 0.5]], dtype=torch.float64)
+    assert torch.allclose(new.prior_mean(Q), old.latent(Q)[0])
+    # The changed cell: the boundary moved from 0.5 to 0.8.
+    Xn, yn = _step_data(60, 2, shift=0.3)
+    fitted = new.fitted(Xn, yn)
+    assert isinstance(fitted, TransferGP) and fitted.base is old
+    p = fitted.probability(
+        torch.tensor([[0.65, 0.5], [0.1, 0.5], [0.95, 0.5]], dtype=torch.float64)
+    )
+    assert (
+        float(p[0])
+        < 0.5
+        < float(old.probability(torch.tensor([[0.65, 0.5]], dtype=torch.float64))[0])
+    )
+    assert float(p[1]) < 0.2 and float(p[2]) > 0.8
+    again = fitted.fitted(Xn, yn)
+    assert again.base is old

@@ -1,0 +1,228 @@
+r"""Change detection: has the cell stopped behaving as the model predicts?
+
+Every recorded throw carries the deciding model's predicted success probability ``p`` for the
+action thrown. While the cell is the one the model learnt, an outcome is a draw of
+``Bernoulli(p)``; after a change (a slower gripper release, a moved bucket) the throws the model
+trusts fail more often than it says. :class:`BernoulliCusum` tests this sequentially: Page's
+CUSUM of the log-likelihood ratio of each outcome under the model (``H0``) against a model
+whose odds of success are ``odds_ratio`` times smaller (``H1``),
+
+.. math::
+
+    p_1 = \frac{\theta p}{1 - p + \theta p}, \qquad
+    \ell = r \log\frac{p_1}{p} + (1 - r) \log\frac{1 - p_1}{1 - p}, \qquad
+    S_k = \max(0, S_{k-1} + \ell_k),
+
+and raises an alarm when :math:`S_k > h`. The throw after the last time ``S`` was 0 is the
+estimate of the first changed throw. A miss the model was sure of weighs most (at most
+:math:`\log(1/\theta)`), a success it expected weighs little, and throws the model had no view
+on weigh nothing in expectation.
+
+The test trusts no prediction beyond ``[clip, 1 - clip]``: a sparse GP can be more confident
+than the cell's irreducible misses warrant, and a CUSUM fed an overconfident model alarms on a
+stationary cell. Before the model has been fitted on ``warmup`` throws (since the start, or
+since the last adaptation) its predictions are not tested at all.
+
+False alarms: under ``H0`` the run length to a false alarm of a CUSUM grows like
+:math:`e^{h}`; :func:`false_alarm_rate` measures it by simulation on streams drawn from a
+model's own predictions, and the defaults (``h`` = :data:`DEFAULT_THRESHOLD`) keep it below one
+per 10,000 throws on the streams of ``bothrow study drift`` (docs/studies/drift.md).
+
+Example:
+    >>> import numpy as np
+    >>> cusum = BernoulliCusum(warmup=0)
+    >>> rng = np.random.default_rng(0)
+    >>> alarms = [cusum.update(seq, 0.95, int(rng.random() < 0.3)) for seq in range(1, 101)]
+    >>> first = next(a for a in alarms if a is not None)
+    >>> first.seq < 30
+    True
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from bothrow.errors import InvalidInput
+
+__all__ = [
+    "ADAPTATIONS",
+    "DEFAULT_ADAPT",
+    "DEFAULT_CLIP",
+    "DEFAULT_ODDS_RATIO",
+    "DEFAULT_THRESHOLD",
+    "DEFAULT_WARMUP",
+    "BernoulliCusum",
+    "Detection",
+    "false_alarm_rate",
+]
+
+#: Odds ratio of the alternative: a change that makes success four times less likely in odds.
+DEFAULT_ODDS_RATIO = 0.25
+#: Alarm threshold ``h`` on the CUSUM statistic (log-likelihood ratio units).
+DEFAULT_THRESHOLD = 9.0
+#: Predictions are clipped to ``[clip, 1 - clip]`` before the test.
+DEFAULT_CLIP = 0.03
+#: Throws a model must have been fitted on before its predictions are tested.
+DEFAULT_WARMUP = 100
+#: What the loop does after a detected change (see :func:`bothrow.loop.run`).
+ADAPTATIONS = ("transfer", "window", "none")
+#: The adaptation the loop uses by default.
+DEFAULT_ADAPT = "transfer"
+
+
+@dataclass(frozen=True)
+class Detection:
+    """A detected change and its evidence.
+
+    Args:
+        seq: The throw whose outcome raised the alarm.
+        change_seq: Estimated first changed throw (after the CUSUM was last 0).
+        statistic: The CUSUM statistic at the alarm.
+        threshold: The threshold it crossed.
+        throws: Tested throws from ``change_seq`` to ``seq``.
+        misses: Misses among them.
+        expected_misses: Misses the model predicted for them (sum of ``1 - p``).
+        odds_ratio: The alternative's odds ratio.
+    """
+
+    seq: int
+    change_seq: int
+    statistic: float
+    threshold: float
+    throws: int
+    misses: int
+    expected_misses: float
+    odds_ratio: float
+
+    def evidence(self) -> dict[str, Any]:
+        """The detection as JSON-ready data."""
+        return asdict(self)
+
+    def describe(self) -> str:
+        """One line for a person."""
+        return (
+            f"change detected at throw {self.seq} (from about throw {self.change_seq}): "
+            f"{self.misses} misses in {self.throws} throws where the model expected "
+            f"{self.expected_misses:.1f} (CUSUM {self.statistic:.1f} > {self.threshold:.1f})"
+        )
+
+
+def _check(name: str, value: float, low: float, high: float) -> float:
+    v = float(value)
+    if not low < v < high:
+        raise InvalidInput(f"{name}={value!r} must be in ({low}, {high})")
+    return v
+
+
+class BernoulliCusum:
+    """Page's CUSUM on outcomes against the model's predicted success probabilities.
+
+    Args:
+        odds_ratio: Odds ratio of the alternative, in (0, 1).
+        threshold: Alarm threshold ``h`` (> 0).
+        clip: Predictions are clipped to ``[clip, 1 - clip]``, in (0, 0.5).
+        warmup: Throws a model must have been fitted on (counted from the last reset) before
+            its predictions are tested.
+    """
+
+    def __init__(
+        self,
+        odds_ratio: float = DEFAULT_ODDS_RATIO,
+        threshold: float = DEFAULT_THRESHOLD,
+        clip: float = DEFAULT_CLIP,
+        warmup: int = DEFAULT_WARMUP,
+    ) -> None:
+        self.odds_ratio = _check("odds_ratio", odds_ratio, 0.0, 1.0)
+        self.threshold = _check("threshold", threshold, 0.0, math.inf)
+        self.clip = _check("clip", clip, 0.0, 0.5)
+        if isinstance(warmup, bool) or int(warmup) != warmup or int(warmup) < 0:
+            raise InvalidInput(f"warmup={warmup!r} must be an integer >= 0")
+        self.warmup = int(warmup)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the evidence (after an adaptation, or to start afresh)."""
+        self.statistic = 0.0
+        self._since: int | None = None
+        self._throws = 0
+        self._misses = 0
+        self._expected = 0.0
+
+    def llr(self, p: float, outcome: int) -> float:
+        """Log-likelihood ratio of one outcome (1 success, 0 miss) at prediction ``p``."""
+        p = min(max(float(p), self.clip), 1.0 - self.clip)
+        p1 = self.odds_ratio * p / (1.0 - p + self.odds_ratio * p)
+        return math.log(p1 / p) if outcome else math.log((1.0 - p1) / (1.0 - p))
+
+    def update(self, seq: int, p: float | None, outcome: int, model_n: int = 0) -> Detection | None:
+        """Add one throw's outcome; returns the detection when this throw raises the alarm.
+
+        After an alarm the statistic restarts from 0.
+
+        Args:
+            seq: The throw's sequence number.
+            p: The deciding model's predicted success probability (None: no prediction, the
+                throw is skipped).
+            outcome: 1 success, 0 miss (an unknown outcome must not be passed).
+            model_n: Throws the deciding model was fitted on (since the last reset); below
+                ``warmup`` the throw is skipped.
+        """
+        if p is None or not math.isfinite(float(p)) or int(model_n) < self.warmup:
+            return None
+        if outcome not in (0, 1):
+            raise InvalidInput(f"outcome={outcome!r} must be 1 (success) or 0 (miss)")
+        s = self.statistic + self.llr(p, outcome)
+        if s <= 0.0:
+            self.reset()
+            return None
+        if self._since is None:
+            self._since = int(seq)
+        self.statistic = s
+        self._throws += 1
+        self._misses += int(outcome == 0)
+        self._expected += 1.0 - min(max(float(p), self.clip), 1.0 - self.clip)
+        if s <= self.threshold:
+            return None
+        detection = Detection(
+            seq=int(seq),
+            change_seq=int(self._since),
+            statistic=float(s),
+            threshold=self.threshold,
+            throws=self._throws,
+            misses=self._misses,
+            expected_misses=float(self._expected),
+            odds_ratio=self.odds_ratio,
+        )
+        self.reset()
+        return detection
+
+
+def false_alarm_rate(
+    p: np.ndarray, rng: np.random.Generator, repeats: int = 1, **cusum: Any
+) -> tuple[int, int]:
+    """False alarms of a :class:`BernoulliCusum` on outcomes drawn from the predictions themselves.
+
+    The stream of predictions ``p`` is replayed ``repeats`` times with fresh outcomes
+    ``r ~ Bernoulli(p)`` (the model is right), counting the alarms.
+
+    Args:
+        p: Predicted success probabilities of a stream of throws, shape ``n``.
+        rng: Source of the outcomes.
+        repeats: Replays of the stream.
+        **cusum: Options of :class:`BernoulliCusum` (``warmup`` is 0 here).
+
+    Returns:
+        ``(alarms, throws)`` over all replays.
+    """
+    p = np.asarray(p, dtype=np.float64).reshape(-1)
+    alarms = 0
+    for _ in range(int(repeats)):
+        test = BernoulliCusum(**{**cusum, "warmup": 0})
+        outcomes = (rng.random(p.shape[0]) < p).astype(int)
+        for i, (pi, ri) in enumerate(zip(p, outcomes, strict=True)):
+            alarms += test.update(i + 1, float(pi), int(ri)) is not None
+    return alarms, int(repeats) * int(p.shape[0])

@@ -1,0 +1,74 @@
+import math
+
+import numpy as np
+import pytest
+
+from bothrow.drift import BernoulliCusum, false_alarm_rate
+from bothrow.errors import InvalidInput
+
+
+def _stream(rng, p, n):
+    return (rng.random(n) < p).astype(int)
+
+
+def test_llr_matches_the_hand_computed_ratio():
+    cusum = BernoulliCusum(odds_ratio=0.25, clip=0.01)
+    p = 0.9
+    p1 = 0.25 * 0.9 / (0.1 + 0.25 * 0.9)
+    assert cusum.llr(p, 1) == pytest.approx(math.log(p1 / p), abs=1e-12)
+    assert cusum.llr(p, 0) == pytest.approx(math.log((1 - p1) / (1 - p)), abs=1e-12)
+    # A miss the model was sure of weighs at most log(1 / odds_ratio).
+    assert cusum.llr(1.0, 0) < math.log(4.0)
+
+
+@pytest.mark.parametrize("p", [0.97, 0.8, 0.5], ids=["p97", "p80", "p50"])
+def test_no_alarm_on_a_stationary_stream_drawn_from_the_predictions(p):
+    rng = np.random.default_rng(1)
+    alarms, throws = false_alarm_rate(np.full(5000, p), rng)
+    assert throws == 5000
+    assert alarms == 0
+
+
+def test_a_drop_in_success_is_detected_soon_after_the_change_with_its_evidence():
+    rng = np.random.default_rng(2)
+    cusum = BernoulliCusum(warmup=0)
+    before = _stream(rng, 0.95, 500)
+    after = _stream(rng, 0.5, 200)
+    found = [
+        cusum.update(seq, 0.95, int(r))
+        for seq, r in enumerate(np.concatenate([before, after]), start=1)
+    ]
+    alarms = [d for d in found if d is not None]
+    assert alarms, "the change went undetected"
+    first = alarms[0]
+    assert 500 < first.seq <= 540
+    assert 480 <= first.change_seq <= first.seq
+    assert first.statistic > first.threshold
+    assert first.misses > first.expected_misses
+    assert first.throws == first.seq - first.change_seq + 1 or first.throws <= first.seq
+    assert set(first.evidence()) >= {"seq", "change_seq", "statistic", "misses"}
+    assert "change detected at throw" in first.describe()
+
+
+def test_throws_without_a_prediction_or_before_the_warmup_are_not_tested():
+    cusum = BernoulliCusum(warmup=50)
+    for seq in range(1, 200):
+        assert cusum.update(seq, 0.99, 0, model_n=10) is None
+        assert cusum.update(seq, None, 0, model_n=100) is None
+    assert cusum.statistic == 0.0
+    assert any(cusum.update(seq, 0.99, 0, model_n=100) for seq in range(200, 220))
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [{"odds_ratio": 1.5}, {"threshold": 0}, {"clip": 0.6}, {"warmup": -1}, {"warmup": 1.5}],
+    ids=["odds", "threshold", "clip", "warmup", "warmup-float"],
+)
+def test_bad_settings_are_refused(kwargs):
+    with pytest.raises(InvalidInput, match=next(iter(kwargs))):
+        BernoulliCusum(**kwargs)
+
+
+def test_an_unknown_outcome_is_refused():
+    with pytest.raises(InvalidInput, match="outcome"):
+        BernoulliCusum(warmup=0).update(1, 0.5, -1)

@@ -30,9 +30,16 @@ Tables (schema version :data:`SCHEMA_VERSION`):
     ``cycle_s``, the throw's cycle time from the trigger to the robot ready for the next pick
     as the cell reported it (s; NULL where the cell reports none, and in throws logged before).
 
-A log of an older schema is migrated when it is opened (the missing columns are added, in one
-transaction); its throws keep NULL in them, so an old log shows no timings and no cycle times
-rather than wrong ones.
+``detections`` (schema 4)
+    Changes of the cell the loop detected (:mod:`bothrow.drift`): ``run_id``, ``seq`` (the
+    throw whose outcome raised the alarm), ``change_seq`` (the estimated first changed throw),
+    ``detected_at`` (Unix time, s), ``adaptation`` (what the loop did: ``transfer``, ``window``
+    or ``none``) and ``evidence`` (JSON: the test's statistic and threshold, throws, misses and
+    the misses the model expected).
+
+A log of an older schema is migrated when it is opened, in one transaction: the missing columns
+are added (its throws keep NULL in them, so an old log shows no timings and no cycle times
+rather than wrong ones), and a log before schema 4 gets the ``detections`` table.
 
 A store holds runs of one :class:`~bothrow.space.Space`: opening it for another space, opening a
 file that is not a bothrow log, or importing a malformed CSV raises :class:`StoreError` (or
@@ -72,11 +79,12 @@ __all__ = ["SCHEMA_VERSION", "RunInfo", "Store", "ThrowRecord", "csv_columns"]
 log = logging.getLogger(__name__)
 
 #: Version of the database layout; a store written by a newer layout is refused.
-SCHEMA_VERSION = 3
+SCHEMA_VERSION = 4
 
 _APPLICATION = "bothrow"
 
-_SCHEMA = """
+_SCHEMA = (
+    """
 CREATE TABLE IF NOT EXISTS meta (
     key TEXT PRIMARY KEY,
     value TEXT NOT NULL
@@ -116,6 +124,20 @@ CREATE TABLE IF NOT EXISTS throws (
     PRIMARY KEY (run_id, seq)
 );
 """
+    + """
+CREATE TABLE IF NOT EXISTS detections (
+    run_id INTEGER NOT NULL REFERENCES runs(id),
+    seq INTEGER NOT NULL,
+    change_seq INTEGER NOT NULL,
+    detected_at REAL NOT NULL,
+    adaptation TEXT NOT NULL,
+    evidence TEXT NOT NULL,
+    PRIMARY KEY (run_id, seq)
+);
+"""
+)
+
+_DETECTIONS_TABLE = _SCHEMA[_SCHEMA.index("CREATE TABLE IF NOT EXISTS detections") :]
 
 #: Columns added by schema 2 (the throw's time split), with their SQL types.
 _TIMING_COLUMNS = (
@@ -571,6 +593,7 @@ class Store:
             for name, kind in _TIMING_COLUMNS + _CYCLE_COLUMNS:
                 if name not in have:
                     db.execute(f"ALTER TABLE throws ADD COLUMN {name} {kind}")
+            db.execute(_DETECTIONS_TABLE)
             db.execute(
                 "UPDATE meta SET value = ? WHERE key = 'schema_version'", (str(SCHEMA_VERSION),)
             )
@@ -857,6 +880,60 @@ class Store:
         except sqlite3.IntegrityError as exc:
             raise StoreError(f"cannot record throws {[r[:2] for r in rows][:3]}: {exc}") from exc
 
+    def record_detection(
+        self, run_id: int, seq: int, change_seq: int, adaptation: str, evidence: dict[str, Any]
+    ) -> None:
+        """Log a detected change of the cell (its own transaction).
+
+        Args:
+            run_id: The run.
+            seq: The throw whose outcome raised the alarm (a stored throw).
+            change_seq: The estimated first changed throw.
+            adaptation: What the loop did about it (``transfer``, ``window``, ``none``).
+            evidence: The test's evidence (JSON-serialisable).
+
+        Raises:
+            InvalidInput: If the evidence is not JSON or ``change_seq`` is after ``seq``.
+            StoreError: If the throw is not stored or already has a detection.
+        """
+        if not 1 <= int(change_seq) <= int(seq):
+            raise InvalidInput(f"change_seq={change_seq!r} must be in [1, seq={seq!r}]")
+        try:
+            text = json.dumps(dict(evidence), sort_keys=True, default=_json_default)
+        except (TypeError, ValueError) as exc:
+            raise InvalidInput(f"detection evidence {evidence!r} is not JSON: {exc}") from exc
+        try:
+            with self._transaction() as db:
+                if self._next_seq(db, run_id) <= int(seq):
+                    raise StoreError(f"run {run_id} has no throw {seq} to attach a detection to")
+                db.execute(
+                    "INSERT INTO detections (run_id, seq, change_seq, detected_at, adaptation, "
+                    "evidence) VALUES (?, ?, ?, ?, ?, ?)",
+                    (int(run_id), int(seq), int(change_seq), time.time(), str(adaptation), text),
+                )
+        except sqlite3.IntegrityError as exc:
+            raise StoreError(
+                f"cannot record a detection at run {run_id} throw {seq}: {exc}"
+            ) from exc
+
+    def detections(self, run_id: int) -> list[dict[str, Any]]:
+        """A run's detected changes, in throw order: dicts with the columns of ``detections``."""
+        rows = self._db.execute(
+            "SELECT seq, change_seq, detected_at, adaptation, evidence FROM detections "
+            "WHERE run_id = ? ORDER BY seq",
+            (int(run_id),),
+        ).fetchall()
+        return [
+            {
+                "seq": int(r[0]),
+                "change_seq": int(r[1]),
+                "detected_at": float(r[2]),
+                "adaptation": str(r[3]),
+                "evidence": json.loads(r[4]),
+            }
+            for r in rows
+        ]
+
     @staticmethod
     def _next_seq(db: sqlite3.Connection, run_id: int) -> int:
         row = db.execute(
@@ -928,6 +1005,66 @@ class Store:
         return [
             {c: _maybe_json(v) for c, v in zip(cols, row, strict=True)} for row in rows.fetchall()
         ]
+
+    def figures(self, run_id: int, last: int = 100) -> dict[str, Any]:
+        """A run's figures, computed in the database (quick at a million throws).
+
+        Args:
+            run_id: The run.
+            last: Window of the recent success rate, known outcomes.
+
+        Returns:
+            ``success_rate_last`` (over the last ``last`` known outcomes, NaN without any),
+            ``decision_ms_p50``/``decision_ms_p99``, ``refit_s_max``, the mean ms per throw of
+            each time-split phase over the throws that logged it (``decision_ms_mean``,
+            ``robot_ms_mean``, ``detect_ms_mean``, ``commit_ms_mean``, ``refit_ms_mean``,
+            ``table_ms_mean``), ``backlog_mean``, ``backlog_max`` and ``refit_waits`` (throws
+            whose decision waited for a refit); None where no throw logged the value.
+        """
+        db = self._db
+        r = db.execute(
+            """
+            SELECT 1e3 * AVG(decision_s), 1e3 * AVG(robot_s), 1e3 * AVG(detect_s),
+                   1e3 * AVG(commit_s), 1e3 * AVG(loop_refit_s), 1e3 * AVG(loop_table_s),
+                   AVG(backlog), MAX(backlog), SUM(loop_refit_s > 0), COUNT(loop_refit_s),
+                   MAX(refit_s), COUNT(decision_s)
+            FROM throws WHERE run_id = ?
+            """,
+            (int(run_id),),
+        ).fetchone()
+        recent = db.execute(
+            "SELECT AVG(outcome) FROM (SELECT outcome FROM throws WHERE run_id = ? "
+            "AND outcome != -1 ORDER BY seq DESC LIMIT ?)",
+            (int(run_id), int(last)),
+        ).fetchone()[0]
+        p50 = p99 = None
+        if r[11]:
+            # One ordered pass over the column: SQLite sorts faster than Python builds a list.
+            k50, k99 = (int(round(q * (r[11] - 1))) for q in (0.5, 0.99))
+            cur = db.execute(
+                "SELECT decision_s FROM throws WHERE run_id = ? AND decision_s IS NOT NULL "
+                "ORDER BY decision_s LIMIT -1 OFFSET ?",
+                (int(run_id), k50),
+            )
+            p50 = 1e3 * float(cur.fetchone()[0])
+            cur = db.execute(
+                "SELECT decision_s FROM throws WHERE run_id = ? AND decision_s IS NOT NULL "
+                "ORDER BY decision_s DESC LIMIT 1 OFFSET ?",
+                (int(run_id), int(r[11]) - 1 - k99),
+            )
+            p99 = 1e3 * float(cur.fetchone()[0])
+        names = ("decision", "robot", "detect", "commit", "refit", "table")
+        out: dict[str, Any] = {f"{n}_ms_mean": r[i] for i, n in enumerate(names)}
+        out.update(
+            success_rate_last=math.nan if recent is None else float(recent),
+            decision_ms_p50=p50,
+            decision_ms_p99=p99,
+            refit_s_max=r[10],
+            backlog_mean=r[6],
+            backlog_max=r[7],
+            refit_waits=int(r[8]) if r[9] else None,
+        )
+        return out
 
     def arrays(self, run_id: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """A run's contexts (``n x d_s``), actions (``n x d_a``) and outcome codes (``n``)."""

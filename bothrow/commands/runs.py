@@ -110,6 +110,7 @@ def run_figures(store: Any, info: Any, last: int = 100) -> dict[str, Any]:
         last: Window of the recent success rate.
     """
     recs = store.throws(info.id)
+    changes = store.detections(info.id)
     known = [r.outcome for r in recs if r.outcome != -1]
     recent = known[-last:]
     decisions = [r.decision_s for r in recs if r.decision_s is not None]
@@ -141,6 +142,8 @@ def run_figures(store: Any, info: Any, last: int = 100) -> dict[str, Any]:
         "refit_s_max": max(refits) if refits else None,
         **_split(recs),
         **_cycle(recs, last),
+        "changes": len(changes),
+        "last_change": changes[-1] if changes else None,
         "code_version": info.code_version,
     }
 
@@ -160,6 +163,13 @@ def _time_cells(r: dict[str, Any]) -> list[str]:
     if r["backlog_mean"] is None:
         return [*cells, "-", "-"]
     return [*cells, f"{r['backlog_mean']:.1f}/{r['backlog_max']}", str(r["refit_waits"])]
+
+
+def _changes_cell(r: dict[str, Any]) -> str:
+    last = r["last_change"]
+    if last is None:
+        return str(r["changes"])
+    return f"{r['changes']} (last {last['seq']} from {last['change_seq']}, {last['adaptation']})"
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -188,7 +198,7 @@ def _run(args: argparse.Namespace) -> int:
     head = ["run", "started (UTC)", "cell", "preset", "throws", "misses", "unknown"]
     head += ["success", last, "cycle ms", "sorted/min", f"sorted/min {last}"]
     head += ["decision p50/p99 ms"]
-    head += [f"{name} ms" for name, _ in SPLIT] + ["backlog mean/max", "waits"]
+    head += [f"{name} ms" for name, _ in SPLIT] + ["backlog mean/max", "waits", "changes"]
     table = [head]
     for r in rows:
         dec = (
@@ -213,6 +223,7 @@ def _run(args: argparse.Namespace) -> int:
                 dec,
             ]
             + _time_cells(r)
+            + [_changes_cell(r)]
         )
     widths = [max(len(row[i]) for row in table) for i in range(len(head))]
     for row in table:

@@ -543,8 +543,46 @@ def test_a_schema_2_log_loads_and_shows_no_cycle_times(tmp_path):
         info = st.run(run)
         # Over the two timed throws only: one success in 1.0 s of cycle time.
         assert info.cycle_known == 2 and info.sorted_per_minute == pytest.approx(60.0)
+
+
+def test_detections_are_logged_with_their_evidence_and_validated(tmp_path):
+    with Store(tmp_path / "d.db", space=paper_space()) as st:
+        run = st.start_run({})
+        for seq in (1, 2, 3):
+            st.record(_rec(run, seq))
+        st.record_detection(run, 3, 2, "transfer", {"statistic": 9.5, "misses": 2})
+        (d,) = st.detections(run)
+        assert (d["seq"], d["change_seq"], d["adaptation"]) == (3, 2, "transfer")
+        assert d["evidence"] == {"misses": 2, "statistic": 9.5}
+        with pytest.raises(StoreError, match="no throw 4"):
+            st.record_detection(run, 4, 2, "none", {})
+        with pytest.raises(StoreError, match="cannot record a detection"):
+            st.record_detection(run, 3, 1, "none", {})
+        with pytest.raises(InvalidInput, match="change_seq=5"):
+            st.record_detection(run, 3, 5, "none", {})
+        with pytest.raises(InvalidInput, match="not JSON"):
+            st.record_detection(run, 2, 1, "none", {"x": object()})
+        assert len(st.detections(run)) == 1
+
+
+def test_a_schema_2_log_gets_the_detections_table(tmp_path):
+    db = tmp_path / "v2.db"
+    with Store(db, space=paper_space()) as st:
+        run = st.start_run({"cell": "old"})
+        st.record(_rec(run, 1))
     con = sqlite3.connect(db)
-    assert con.execute("SELECT value FROM meta WHERE key='schema_version'").fetchone() == ("3",)
+    con.execute("DROP TABLE detections")
+    con.execute("UPDATE meta SET value = '2' WHERE key = 'schema_version'")
+    con.commit()
+    con.close()
+    with Store(db) as st:
+        assert st.detections(run) == []
+        assert st.throws(run)[0].outcome == 1
+        st.record_detection(run, 1, 1, "none", {})
+    con = sqlite3.connect(db)
+    assert con.execute("SELECT value FROM meta WHERE key='schema_version'").fetchone() == (
+        str(SCHEMA_VERSION),
+    )
     con.close()
 
 
@@ -555,3 +593,46 @@ def test_a_bad_cycle_time_is_refused_and_nothing_is_stored(db, bad):
         with pytest.raises(InvalidInput, match="cycle_s"):
             st.record(_rec(run, 1, cycle_s=bad))
         assert st.n_throws(run) == 0
+
+
+def test_figures_computed_in_the_database_match_the_throws(tmp_path):
+    rng = np.random.default_rng(4)
+    with Store(tmp_path / "f.db", space=paper_space()) as st:
+        run = st.start_run({})
+        recs = []
+        for seq in range(1, 201):
+            timed = seq > 20  # the first throws logged no time split (an older log)
+            recs.append(
+                _rec(
+                    run,
+                    seq,
+                    outcome=int(rng.integers(-1, 2)),
+                    decision_s=float(rng.uniform(0.001, 0.01)),
+                    refit_s=float(rng.uniform(0.1, 1.0)),
+                    robot_s=0.5 if timed else None,
+                    commit_s=float(rng.uniform(0.001, 0.002)) if timed else None,
+                    loop_refit_s=float(rng.choice([0.0, 0.2])) if timed else None,
+                    backlog=int(rng.integers(0, 9)) if timed else None,
+                )
+            )
+        st.record_many(recs)
+        f = st.figures(run, last=50)
+    known = [r.outcome for r in recs if r.outcome != -1][-50:]
+    assert f["success_rate_last"] == pytest.approx(sum(known) / len(known))
+    dec = [r.decision_s for r in recs]
+    assert f["decision_ms_p50"] == pytest.approx(1e3 * np.percentile(dec, 50, method="nearest"))
+    assert f["decision_ms_p99"] == pytest.approx(1e3 * np.percentile(dec, 99, method="nearest"))
+    assert f["decision_ms_mean"] == pytest.approx(1e3 * np.mean(dec))
+    assert f["commit_ms_mean"] == pytest.approx(1e3 * np.mean([r.commit_s for r in recs[20:]]))
+    assert f["robot_ms_mean"] == pytest.approx(500.0) and f["detect_ms_mean"] is None
+    assert f["backlog_mean"] == pytest.approx(np.mean([r.backlog for r in recs[20:]]))
+    assert f["backlog_max"] == max(r.backlog for r in recs[20:])
+    assert f["refit_waits"] == sum(r.loop_refit_s > 0 for r in recs[20:])
+    assert f["refit_s_max"] == pytest.approx(max(r.refit_s for r in recs))
+
+
+def test_figures_of_an_empty_run(tmp_path):
+    with Store(tmp_path / "e.db", space=paper_space()) as st:
+        f = st.figures(st.start_run({}))
+    assert np.isnan(f["success_rate_last"]) and f["decision_ms_p50"] is None
+    assert f["refit_waits"] is None and f["backlog_max"] is None

@@ -55,7 +55,7 @@ class Controller:
             every refit also fit a :class:`~bothrow.models.cycle.CycleTimeModel` on the cycle
             times the outcomes carried, attached to the model as its ``cycle``.
         floor: ``fastest-above``'s success floor (0.95 when None); only with that objective.
-        max_data: Train on at most this many known outcomes, the most recent (None: all). It
+        max_data: Train on at most this many known outcomes, the most recent (0 or None: all). It
             bounds the cost of a refit however long the line runs (a fit is linear in the
             training-set size); the outcomes before the window stay in the log.
 
@@ -85,10 +85,10 @@ class Controller:
         if int(initial_design) < 0:
             raise InvalidInput(f"initial_design={initial_design!r} must be >= 0")
         if max_data is not None and (
-            isinstance(max_data, bool) or int(max_data) != max_data or int(max_data) < 1
+            isinstance(max_data, bool) or int(max_data) != max_data or int(max_data) < 0
         ):
-            raise InvalidInput(f"max_data={max_data!r} must be an integer >= 1 (or None: all)")
-        self.max_data = None if max_data is None else int(max_data)
+            raise InvalidInput(f"max_data={max_data!r} must be an integer >= 0 (0 or None: all)")
+        self.max_data = int(max_data) if max_data else None
         self.space = space
         self.model = model
         self.acquisition = acquisition

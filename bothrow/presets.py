@@ -37,6 +37,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "CONTROLLER_OPTIONS",
+    "DEFAULT_MAX_DATA",
     "MODELS",
     "POLICIES",
     "PRESETS",
@@ -50,10 +51,15 @@ __all__ = [
     "register_preset",
 ]
 
-#: Options every preset passes to :class:`~bothrow.Controller` itself: the initial design, and
+#: Options every preset passes to :class:`~bothrow.Controller` itself: the initial design,
 #: what the controller maximises (``objective``: success, throughput or fastest-above, with
-#: ``floor`` for fastest-above; :mod:`bothrow.objectives`).
-CONTROLLER_OPTIONS: tuple[str, ...] = ("initial_design", "objective", "floor")
+#: ``floor`` for fastest-above; :mod:`bothrow.objectives`) and the training window
+#: (``max_data``).
+CONTROLLER_OPTIONS: tuple[str, ...] = ("initial_design", "objective", "floor", "max_data")
+#: Every preset trains on at most this many known outcomes, the most recent (the option
+#: ``max_data``; 0: all): a refit then costs the same after a year of throws as after a week
+#: (``python -m studies.bench_gp --window``, docs/online.md).
+DEFAULT_MAX_DATA = 4096
 #: Options of the action search, shared by the exploratory and the greedy policy.
 SEARCH_OPTIONS: tuple[str, ...] = ("num_restarts", "raw_samples")
 
@@ -101,7 +107,7 @@ class Preset:
         policy_options: The exploratory policy's options.
         search: The action search's settings, shared by both policies.
         controller_options: Options of :class:`~bothrow.Controller` (``initial_design``,
-            ``objective``, ``floor``).
+            ``objective``, ``floor``, ``max_data``: :data:`DEFAULT_MAX_DATA` unless given).
         choices: Layers a spec may switch, ``policy`` or ``greedy``: the value a spec gives
             (``policy=ucb``) mapped to the key of the part in :data:`POLICIES`.
     """
@@ -156,7 +162,11 @@ class Preset:
         def take(names: tuple[str, ...]) -> dict[str, Any]:
             return {k: left.pop(k) for k in names if k in left}
 
-        controller = {**self.controller_options, **take(CONTROLLER_OPTIONS)}
+        controller = {
+            "max_data": DEFAULT_MAX_DATA,
+            **self.controller_options,
+            **take(CONTROLLER_OPTIONS),
+        }
         search = {**self.search, **take(SEARCH_OPTIONS)}
         policy_options = {**self.policy_options, **take(policy_part.options)}
         model_options = {**self.model_options, **take(model_part.options)}

@@ -9,9 +9,17 @@ Prints, on the projectile simulator's paper space:
   a GP fitted to 300 throws, and the paper's decision (MLP, greedy from 20 random L-BFGS-B
   starts) in the same run, with the ratios.
 
+With ``--window`` it instead times what a refit costs as the log grows to a year of throws
+(``--window-sizes``, up to 100,000): a controller of the ``gp`` preset is fed a synthetic log of
+a line that mostly exploits (80% of the throws at actions that succeed with probability > 0.5,
+20% random, labelled from the exact success probability), fitted, fed one more throw and
+refitted; once with its default training window (``max_data``) and, up to
+``--full-max`` throws, on every throw. Beside each, the greedy policy's true ESR at 50 contexts.
+
 Nothing is asserted; run it on a quiet machine::
 
     python studies/bench_gp.py --repeats 30
+    python studies/bench_gp.py --window
 """
 
 from __future__ import annotations
@@ -93,6 +101,68 @@ def bench_physics_fits(sizes: Sequence[int]) -> None:
         )
 
 
+def _line_log(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A synthetic log of ``n`` throws of a line that mostly exploits: contexts, actions, y."""
+    from sims.projectile import ProjectileCell
+
+    cell = ProjectileCell(seed=seed)
+    rng = np.random.default_rng(seed)
+    S = cell.space.context.sample(rng, n)[:, 0]
+    A = cell.space.action.sample(rng, n)
+    good = rng.random(n) < 0.8
+    todo = np.flatnonzero(good)
+    while todo.size:
+        cand = cell.space.action.sample(rng, todo.size)
+        ok = cell.success_probability(S[todo], cand, nodes=17) > 0.5
+        A[todo[ok]] = cand[ok]
+        todo = todo[~ok]
+    y = (rng.random(n) < cell.success_probability(S, A, nodes=17)).astype(int)
+    return S, A, y
+
+
+def _greedy_esr(ctrl: object, seed: int = 5) -> float:
+    from sims.projectile import ProjectileCell
+
+    cell = ProjectileCell(seed=seed)
+    S = cell.space.context.sample(np.random.default_rng(seed), 50)[:, 0]
+    A = ctrl.best_many(S, rng=np.random.default_rng(seed))  # type: ignore[attr-defined]
+    return float(np.mean(cell.success_probability(S, A)))
+
+
+def bench_window(sizes: Sequence[int], full_max: int, preset: str = "gp") -> None:
+    """Refit time and greedy ESR against the log's length, windowed and on every throw."""
+    from bothrow import Controller
+
+    print(f"Refit on a growing log ({preset} preset; synthetic line log, 80% exploiting)")
+    print(
+        f"{'throws':>8} {'window':>7} {'trained':>8} {'cold s':>7} {'refit s':>8} "
+        f"{'refit/throw us':>15} {'ESR':>6}"
+    )
+    S, A, y = _line_log(max(sizes) + 1)
+    for n in sizes:
+        for full in (False, True):
+            if full and n > full_max:
+                continue
+            options = {"max_data": 0} if full else {}
+            ctrl = Controller.preset(preset, seed=0, refit_every=0, **options)
+            for i in range(n):
+                ctrl.observe(S[i], A[i], int(y[i]))
+            t = time.perf_counter()
+            ctrl.refit()
+            t_cold = time.perf_counter() - t
+            ctrl.observe(S[n], A[n], int(y[n]))
+            t = time.perf_counter()
+            ctrl.refit()
+            t_warm = time.perf_counter() - t
+            trained = ctrl.training_data()[0].shape[0]
+            label = "all" if full else str(ctrl.max_data)
+            print(
+                f"{n:>8} {label:>7} {trained:>8} {t_cold:>7.2f} {t_warm:>8.3f} "
+                f"{1e6 * t_warm / n:>15.2f} {_greedy_esr(ctrl):>6.3f}",
+                flush=True,
+            )
+
+
 def bench_decisions(repeats: int, n: int = 300) -> None:
     """p50/p99 of act and best for every GP preset and for the paper's preset."""
     from bothrow import Controller
@@ -138,8 +208,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument(
         "--physics-max", type=int, default=10000, help="largest size the physics model is timed at"
     )
+    parser.add_argument("--window", action="store_true", help="time refits on a growing log")
+    parser.add_argument(
+        "--window-sizes",
+        type=int,
+        nargs="+",
+        default=[1000, 3000, 10000, 30000, 100000],
+        help="log lengths timed with --window",
+    )
+    parser.add_argument(
+        "--full-max", type=int, default=10000, help="largest log also fitted on every throw"
+    )
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
+    if args.window:
+        bench_window(args.window_sizes, args.full_max)
+        return 0
     for m in args.inducing:
         bench_fits(args.sizes, m)
         print()

@@ -193,3 +193,22 @@ def test_adapt_moves_the_training_window_and_validates():
         ctrl.adapt(6, "reset")
     with pytest.raises(InvalidInput, match="start=11"):
         ctrl.adapt(11, "window")
+
+
+def test_max_data_trains_on_the_most_recent_outcomes_only():
+    ctrl = Controller.preset("gp", seed=0, refit_every=0, max_data=4)
+    assert ctrl.max_data == 4
+    assert Controller.preset("gp", seed=0).max_data == 4096
+    assert Controller.preset("gp", seed=0, max_data=0).max_data is None
+    rng = np.random.default_rng(1)
+    for i in range(10):
+        ctrl.observe(0.0, ctrl.space.action.sample(rng), Outcome(i % 2, "" if i % 2 else "short"))
+    X, y = ctrl.training_data()
+    assert X.shape[0] == 4 and torch.equal(y, torch.tensor([0.0, 1.0, 0.0, 1.0]).double())
+    assert ctrl.training_data(6)[0].shape[0] == 4
+    assert ctrl.miss_sides(6).shape == (4,)
+    ctrl.adapt(8, "window")
+    assert ctrl.training_data()[0].shape[0] == 2
+    base = Controller.preset("paper", seed=0)
+    with pytest.raises(InvalidInput, match="max_data=-1"):
+        Controller(base.space, base.model, base.acquisition, max_data=-1)

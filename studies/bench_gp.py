@@ -18,8 +18,8 @@ refitted; once with its default training window (``max_data``) and, up to
 
 Nothing is asserted; run it on a quiet machine::
 
-    python studies/bench_gp.py --repeats 30
-    python studies/bench_gp.py --window
+    python -m studies.bench_gp --repeats 30
+    python -m studies.bench_gp --window
 """
 
 from __future__ import annotations

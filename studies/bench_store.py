@@ -12,7 +12,7 @@ in transactions of ``--batch`` throws, every field filled as the loop fills it),
 
 Nothing is asserted::
 
-    python studies/bench_store.py --throws 1000000
+    python -m studies.bench_store --throws 1000000
 """
 
 from __future__ import annotations

@@ -61,6 +61,7 @@ class DriftStudyConfig:
     Args:
         scenarios: Scenarios run: step-delay, ramp-delay, bucket and/or stationary.
         variants: What happens at a change: none, restart, window and/or transfer.
+        ramp_variants: The variants run on the ramp-delay scenario (a subset of variants).
         preset: Controller preset (NAME:KEY=VALUE,... passes options).
         seeds: Seeds first_seed..first_seed+seeds-1, each with its own stationary phase.
         first_seed: First seed.
@@ -78,6 +79,7 @@ class DriftStudyConfig:
 
     scenarios: tuple[str, ...] = SCENARIOS
     variants: tuple[str, ...] = VARIANTS
+    ramp_variants: tuple[str, ...] = VARIANTS
     preset: str = "gp"
     seeds: int = 1
     first_seed: int = 0
@@ -114,8 +116,22 @@ def _loop(cell: Any, ctrl: Any, throws: int, adapt: str | None, progress: Any) -
 
 
 def stationary_phase(seed: int, preset: str, before: int, refit_every: int, path: str) -> dict:
-    """Learn the stationary cell for ``before`` throws; pickle the state to ``path``."""
+    """Learn the stationary cell for ``before`` throws; pickle the state to ``path``.
+
+    A state already at ``path`` is reused (a study resumed in the same folder): its figures
+    come from ``path``'s ``.json`` beside it when that exists, else from the controller's own
+    training set (outcomes only: the predictions are not stored in the state).
+    """
     import torch
+
+    state, figures = Path(path), Path(path).with_suffix(".json")
+    if state.exists():
+        if figures.exists():
+            return dict(json.loads(figures.read_text()))
+        ctrl, _ = pickle.loads(state.read_bytes())
+        _, y = ctrl.training_data()
+        # Its alarms were not kept either: None leaves its throws out of the false-alarm count.
+        return {"seed": seed, "outcomes": [int(v) for v in y], "p": [], "detections": None}
 
     from bothrow import Controller
     from sims.projectile import ProjectileCell
@@ -126,14 +142,16 @@ def stationary_phase(seed: int, preset: str, before: int, refit_every: int, path
     cell = ProjectileCell(seed=seed)
     start = time.perf_counter()
     _, recs, detections = _loop(cell, ctrl, before, "none", None)
-    Path(path).write_bytes(pickle.dumps((ctrl, cell)))
-    return {
+    state.write_bytes(pickle.dumps((ctrl, cell)))
+    out = {
         "seed": seed,
         "outcomes": [r.outcome for r in recs],
         "p": [r.p_success for r in recs],
         "detections": detections,
         "seconds": time.perf_counter() - start,
     }
+    figures.write_text(json.dumps(out))
+    return out
 
 
 def continuation(
@@ -248,8 +266,9 @@ def summarise(stationary: list[dict], runs: list[dict], cfg: DriftStudyConfig) -
                 }
             )
     # False alarms: the stationary throws themselves, then redrawn outcomes of their predictions.
-    real_throws = sum(len(s["outcomes"]) for s in stationary)
-    real_alarms = sum(len(s["detections"]) for s in stationary)
+    counted = [s for s in stationary if s["detections"] is not None]
+    real_throws = sum(len(s["outcomes"]) for s in counted)
+    real_alarms = sum(len(s["detections"]) for s in counted)
     p_streams = [[p for p in s["p"] if p is not None] for s in stationary]
     for r in runs:
         if r["scenario"] == "stationary" and r["variant"] == "none":
@@ -389,7 +408,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             for s in seeds
             for scenario in cfg.scenarios
             for variant in cfg.variants
-            if scenario != "stationary" or variant == "none"
+            if (scenario != "stationary" or variant == "none")
+            and (scenario != "ramp-delay" or variant in cfg.ramp_variants)
         ]
         runs = run_all(continuation, tasks, workers=workers)
         write_json(out / "runs.json", {"stationary": stationary, "runs": runs})

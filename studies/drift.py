@@ -22,6 +22,10 @@ False alarms: alarms on the stationary throws (the ``before`` throws and the ``s
 continuation), and alarms on outcomes redrawn from the model's own predictions of those throws,
 replayed to at least ``false_alarm_throws`` throws.
 
+The stationary state of each seed (``state-seedN.pkl`` and ``.json``) and each continuation's
+result (``run-SCENARIO-VARIANT-seedN.json``) are kept in the study's folder: the same command
+run again in the same folder resumes where it stopped.
+
 Example::
 
     bothrow study drift --seeds 1 --before 300 --after 500 --out runs
@@ -164,9 +168,17 @@ def continuation(
     eval_every: int,
     eval_contexts: int,
     state: str,
+    save: str = "",
 ) -> dict[str, Any]:
-    """One continuation of a seed's stationary state: the change, then ``after`` throws."""
+    """One continuation of a seed's stationary state: the change, then ``after`` throws.
+
+    With ``save`` the result is also written there (JSON), and a result already there is
+    returned as it is: an interrupted study resumes where it stopped.
+    """
     import torch
+
+    if save and Path(save).exists():
+        return dict(json.loads(Path(save).read_text()))
 
     from bothrow import Controller
     from sims.drift import Drift
@@ -202,7 +214,7 @@ def continuation(
     change_at = cell.throws_made + 1
     start = time.perf_counter()
     _, recs, detections = _loop(cell, ctrl, after, adapt, progress)
-    return {
+    result = {
         "seed": seed,
         "scenario": scenario,
         "variant": variant,
@@ -216,6 +228,9 @@ def continuation(
         "seconds": time.perf_counter() - start,
         "ceiling_seconds": t_ceiling,
     }
+    if save:
+        Path(save).write_text(json.dumps(result))
+    return result
 
 
 def misses_until(run: dict[str, Any], level: float) -> tuple[int, bool]:
@@ -404,6 +419,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 "eval_every": cfg.eval_every,
                 "eval_contexts": cfg.eval_contexts,
                 "state": states[s],
+                "save": str(out / f"run-{scenario}-{variant}-seed{s}.json"),
             }
             for s in seeds
             for scenario in cfg.scenarios

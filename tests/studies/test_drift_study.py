@@ -21,6 +21,7 @@ def test_the_study_runs_end_to_end_on_a_tiny_budget(tmp_path):
     assert "| bucket | transfer | 1 |" in table and "| stationary | none | 1 |" in table
     assert "| stationary | restart" not in table
     data = json.loads((folder / "runs.json").read_text())
+    assert len(list(folder.glob("run-*.json"))) == 4
     assert len(data["runs"]) == 4 and all(r["change_at"] == 13 for r in data["runs"])
     assert all(len(r["outcomes"]) == 6 and r["k_eval"] == [0, 3, 6] for r in data["runs"])
     summary = json.loads((folder / "summary.json").read_text())

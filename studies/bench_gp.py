@@ -28,6 +28,7 @@ import argparse
 import time
 from collections.abc import Callable, Iterator, Sequence
 from functools import partial
+from typing import Any
 
 import numpy as np
 import torch
@@ -143,7 +144,7 @@ def bench_window(sizes: Sequence[int], full_max: int, preset: str = "gp") -> Non
         for full in (False, True):
             if full and n > full_max:
                 continue
-            options = {"max_data": 0} if full else {}
+            options: dict[str, Any] = {"max_data": 0} if full else {}
             ctrl = Controller.preset(preset, seed=0, refit_every=0, **options)
             for i in range(n):
                 ctrl.observe(S[i], A[i], int(y[i]))

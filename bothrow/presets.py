@@ -377,6 +377,15 @@ register_part(
     POLICIES, "ei", Part(_policy("ei", "ExpectedImprovement"), (), "expected improvement")
 )
 register_part(POLICIES, "bald", Part(_policy("bald", "BALD"), (), "BALD information gain"))
+register_part(
+    POLICIES,
+    "ids",
+    Part(
+        _policy("ids", "InformationDirected"),
+        ("draws", "num_features"),
+        "information-directed sampling: least squared regret per unit of information",
+    ),
+)
 
 
 # -- the built-in presets --------------------------------------------------------------------
@@ -463,7 +472,13 @@ register_preset(
 # screen 512 candidates per context, not 128.
 _PHYSICS_SEARCH = {"num_restarts": 4, "raw_samples": 512, "maxiter": 0}
 _PHYSICS_CHOICES = {
-    "policy": {"ts": "ts", "greedy": "greedy", "ucb": "ucb", "ts-greedy": "ts-greedy"},
+    "policy": {
+        "ts": "ts",
+        "greedy": "greedy",
+        "ucb": "ucb",
+        "ts-greedy": "ts-greedy",
+        "ids": "ids",
+    },
     "greedy": {"mean": "greedy", "lcb": "lcb"},
 }
 register_preset(

@@ -13,6 +13,7 @@ from bothrow.acquisition.ei import (
     expected_probability_improvement,
 )
 from bothrow.acquisition.greedy import EpsilonGreedy, Greedy
+from bothrow.acquisition.ids import InformationDirected, InformationRatio
 from bothrow.acquisition.thompson import PathSample, ThompsonOrGreedy, ThompsonSampling
 from bothrow.acquisition.ucb import LatentUCB, LowerConfidenceBound, UpperConfidenceBound
 
@@ -22,6 +23,8 @@ __all__ = [
     "EpsilonGreedy",
     "ExpectedImprovement",
     "Greedy",
+    "InformationDirected",
+    "InformationRatio",
     "LatentUCB",
     "LowerConfidenceBound",
     "PathSample",

@@ -277,15 +277,6 @@ class GPClassifier(ApproximateGPyTorchModel, SuccessModel):
         del X
         return None
 
-    def sample_prior_mean(self, generator: torch.Generator) -> Callable[[Tensor], Tensor | None]:
-        """A draw of :meth:`prior_mean` for one posterior sample (:meth:`sample_path`).
-
-        The plain classifier's prior mean is fixed, so this is :meth:`prior_mean` itself; a
-        model whose prior mean is uncertain (the physics with unknown parameters) draws it.
-        """
-        del generator
-        return self.prior_mean
-
     def _fit_into(
         self, make: Callable[[_LatentGP], GPClassifier], X: Tensor, y: Tensor
     ) -> GPClassifier:
@@ -426,41 +417,87 @@ class GPClassifier(ApproximateGPyTorchModel, SuccessModel):
             ``path(X)``: the sampled latent at ``X`` (``batch x d``), shape ``batch``,
             differentiable in ``X``.
         """
+        paths = self.sample_paths(generator, 1, num_features)
+
+        def path(X: Tensor) -> Tensor:
+            return paths(X)[..., 0]
+
+        return path
+
+    def sample_paths(
+        self, generator: torch.Generator, n: int, num_features: int = 1024
+    ) -> Callable[..., Tensor]:
+        """Draw ``n`` posterior function samples at once (:meth:`sample_path`'s, batched).
+
+        Returns:
+            ``paths(X, which=None)``: every draw at every point of ``X`` (``batch x d``),
+            shape ``batch x n``; with ``which`` (``batch`` integers) the draw ``which[i]`` at
+            ``X[i]`` alone, shape ``batch``. Differentiable in ``X``.
+        """
         c = self._cache
         d = self.dim
         f64 = torch.float64
-        z = torch.randn(num_features, d, generator=generator, dtype=f64)
+        z = torch.randn(n, num_features, d, generator=generator, dtype=f64)
         if c["matern"]:
             # Student-t(5) frequencies: a normal scaled by 1/sqrt(Gamma(5/2, rate 5/2)).
-            chi2 = (torch.randn(num_features, 5, generator=generator, dtype=f64) ** 2).sum(-1)
+            chi2 = (torch.randn(n, num_features, 5, generator=generator, dtype=f64) ** 2).sum(-1)
             z = z / torch.sqrt(chi2 / 5.0).unsqueeze(-1)
-        omega = z / c["lengthscale"].reshape(1, d)
-        phase = 2.0 * math.pi * torch.rand(num_features, generator=generator, dtype=f64)
+        omega = z / c["lengthscale"].reshape(1, 1, d)  # n x F x d
+        phase = 2.0 * math.pi * torch.rand(n, num_features, generator=generator, dtype=f64)
         scale = torch.sqrt(2.0 * c["outputscale"] / num_features)
-        theta = torch.randn(num_features, generator=generator, dtype=f64)
-        eps = torch.randn(int(c["Z"].shape[0]), generator=generator, dtype=f64)
-
-        def prior(X: Tensor) -> Tensor:
-            return scale * torch.cos(X @ omega.mT + phase) @ theta
-
+        theta = torch.randn(n, num_features, generator=generator, dtype=f64)
+        eps = torch.randn(n, int(c["Z"].shape[0]), generator=generator, dtype=f64)
         kern = _matern52 if c["matern"] else _rbf
         Z, L = c["Z"], c["L"]
-        u = L @ (c["m"] + c["Lq"] @ eps)  # u - constant, u ~ q(u)
-        sampled_mean = self.sample_prior_mean(generator)
-        resid = (u - prior(Z)).unsqueeze(-1)
-        weights = torch.cholesky_solve(resid, L).squeeze(-1)
+        # u - constant, u ~ q(u), for each draw: n x M.
+        u = (L @ (c["m"].unsqueeze(-1) + c["Lq"] @ eps.mT)).mT
+        sampled_mean = self.sample_prior_means(generator, n)
+        prior_Z = scale * (torch.cos(Z @ omega.mT + phase.unsqueeze(1)) * theta.unsqueeze(1)).sum(
+            -1
+        )
+        weights = torch.cholesky_solve((u - prior_Z).mT, L).mT  # n x M
 
-        def path(X: Tensor) -> Tensor:
+        def paths(X: Tensor, which: Tensor | None = None) -> Tensor:
             X = as_tensor(X)
             flat = X.reshape(-1, d)
-            K = kern(flat, Z, c["lengthscale"], c["outputscale"])
-            f = c["constant"] + prior(flat) + K @ weights
-            offset = sampled_mean(flat)
+            K = kern(flat, Z, c["lengthscale"], c["outputscale"])  # b x M
+            if which is None:
+                f = scale * torch.cos(flat @ omega.reshape(-1, d).mT + phase.reshape(1, -1))
+                f = (f.reshape(-1, n, num_features) * theta).sum(-1) + K @ weights.mT
+            else:
+                w = which.reshape(-1)
+                # Each draw's features on its own points (grouped), then back in order.
+                order = torch.argsort(w)
+                counts = torch.bincount(w, minlength=n).tolist()
+                groups = flat[order].split(counts)
+                rff = torch.cat(
+                    [torch.cos(g @ omega[j].mT + phase[j]) @ theta[j] for j, g in enumerate(groups)]
+                )
+                f = scale * torch.zeros_like(rff).index_put((order,), rff)
+                f = f + (K * weights[w]).sum(-1)
+            f = f + c["constant"]
+            offset = sampled_mean(flat, which)
             if offset is not None:
                 f = f + offset
-            return f.reshape(X.shape[:-1])
+            return f.reshape(*X.shape[:-1], n) if which is None else f.reshape(X.shape[:-1])
 
-        return path
+        return paths
+
+    def sample_prior_means(
+        self, generator: torch.Generator, n: int
+    ) -> Callable[..., Tensor | None]:
+        """``n`` draws of :meth:`prior_mean` (:meth:`sample_paths`), as ``mean(X, which)``.
+
+        The plain classifier's prior mean is fixed (None), so the draws are all the same; a
+        model whose prior mean is uncertain (the physics with unknown parameters) draws them.
+        """
+        del generator, n
+
+        def mean(X: Tensor, which: Tensor | None = None) -> Tensor | None:
+            p = self.prior_mean(X)
+            return p if p is None or which is not None else p.unsqueeze(-1)
+
+        return mean
 
     def __repr__(self) -> str:
         n = self.train_inputs[0].shape[0]

@@ -175,7 +175,9 @@ class LandingPosterior:
         i_s, i_t, i_y, i_z = self._columns
         return P[:, i_s], P[:, i_t], P[:, i_y], P[:, i_z]
 
-    def class_probabilities(self, X: Tensor, theta: Tensor) -> tuple[Tensor, Tensor]:
+    def class_probabilities(
+        self, X: Tensor, theta: Tensor, paired: bool = False
+    ) -> tuple[Tensor, Tensor]:
         """``(P_short, P_long)`` of throws ``X`` (``b x d``, unit cube) under each of ``theta``.
 
         The landing point is evaluated at ``K`` delays spanning the release window and taken
@@ -185,16 +187,16 @@ class LandingPosterior:
         ``G(u) = u Phi(u) + phi(u)``, the antiderivative of ``Phi``.
 
         Returns:
-            Two tensors of shape ``b x J`` for ``J`` rows of ``theta``.
+            Two tensors of shape ``b x J`` for ``J`` rows of ``theta``; with ``paired`` (``theta``
+            of ``b`` rows), throw ``i`` under ``theta[i]`` alone, shape ``b``.
         """
         d = self.description
         # Single precision: the landing is known to far better than a millimetre either way,
         # and the batched decisions that evaluate it are memory-bound.
         f32 = torch.float32
         s, t, y, z = (c.to(f32).reshape(-1, 1, 1) for c in self._si(X))
-        near, far, lat, spread, vmax, amax = (
-            theta[:, i].to(f32).reshape(1, -1, 1) for i in range(6)
-        )
+        shape = (-1, 1, 1) if paired else (1, -1, 1)
+        near, far, lat, spread, vmax, amax = (theta[:, i].to(f32).reshape(shape) for i in range(6))
         k = self.delay_nodes
         q = torch.linspace(-0.5, 0.5, k + 1, dtype=f32).reshape(1, 1, -1)
         x = landing(d, s, t, y, z, lat + spread * q, vmax, amax)  # b x J x (K + 1)
@@ -214,6 +216,8 @@ class LandingPosterior:
 
         short = below(near + d.object_radius)
         long = 1.0 - below(far - d.object_radius)
+        if paired:
+            short, long = short[:, 0], long[:, 0]
         return short.to(X.dtype), long.to(X.dtype)
 
     def _outcome_loglik(self, X: Tensor, y: Tensor, side: Tensor, theta: Tensor) -> Tensor:
@@ -343,6 +347,15 @@ class LandingPosterior:
         short, long = self.class_probabilities(X, theta)
         p_in = (1.0 - short - long).clamp_min(0.0) @ weights
         return (1.0 - eps) * p_in + eps / 2.0
+
+    def probabilities(self, X: Tensor, theta: Tensor, paired: bool = False) -> Tensor:
+        """``P_phys(success)`` at ``X`` under each of ``theta`` (``b x J``; outliers mixed in).
+
+        With ``paired`` (``theta`` of ``b`` rows), throw ``i`` under ``theta[i]``, shape ``b``.
+        """
+        eps = self.description.outlier_rate
+        short, long = self.class_probabilities(X, theta, paired)
+        return (1.0 - eps) * (1.0 - short - long).clamp_min(0.0) + eps / 2.0
 
     def miss_sides(self, X: Tensor) -> tuple[Tensor, Tensor]:
         """Marginal ``(P_short, P_long)`` at ``X`` (``b x d``), without outliers."""
@@ -514,20 +527,31 @@ class PhysicsGP(GPClassifier):
         """
         raise NotImplementedError("a physics-informed model does not start afresh")
 
-    def sample_prior_mean(self, generator: torch.Generator) -> Callable[[Tensor], Tensor]:
-        """The physics of one particle drawn from the posterior, on the probit scale.
+    def sample_prior_means(self, generator: torch.Generator, n: int) -> Callable[..., Tensor]:
+        """The physics of ``n`` particles drawn from the posterior, on the probit scale.
 
         A posterior sample of the whole model (:meth:`sample_path`, Thompson sampling) is a
         cell drawn from the posterior over its unknowns plus a draw of the residual.
+
+        Returns:
+            ``mean(X, which=None)``: every drawn cell at every point of ``X``, ``batch x n``;
+            with ``which`` (``batch`` integers) the cell ``which[i]`` at ``X[i]``, ``batch``.
         """
         post = self.cell_posterior
         w = torch.exp(post.logw)
-        j = int(torch.multinomial(w, 1, generator=generator))
-        theta = post.theta(post.U[j : j + 1])
+        if n == 1:
+            j = torch.multinomial(w, 1, generator=generator)
+        else:
+            j = torch.multinomial(w, n, replacement=True, generator=generator)
+        theta = post.theta(post.U[j])
         one = torch.ones(1, dtype=torch.float64)
 
-        def mean(X: Tensor) -> Tensor:
-            return _probit(post.probability(X, theta, one))
+        def mean(X: Tensor, which: Tensor | None = None) -> Tensor:
+            if which is None:
+                if n == 1:
+                    return _probit(post.probability(X, theta, one)).unsqueeze(-1)
+                return _probit(post.probabilities(X, theta))
+            return _probit(post.probabilities(X, theta[which.reshape(-1)], paired=True))
 
         return mean
 

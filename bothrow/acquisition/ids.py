@@ -1,0 +1,225 @@
+r"""Information-directed sampling: explore where it teaches most for the stones it risks.
+
+Thompson sampling throws what one plausible world says is best, whatever that throw risks under
+the others; the greedy throw risks least and often teaches nothing. Information-directed
+sampling (Russo & Van Roy, "Learning to optimize via information-directed sampling", 2018)
+weighs the two for every candidate throw ``a`` at the context: its **expected regret** (the
+success probability it gives up against the best throw, averaged over what the controller
+believes) and its **information** (how much its outcome would tell about which throw is best),
+and throws the one that minimises
+
+.. math:: \frac{\Delta(a)^2}{v(a)}, \qquad
+    \Delta(a) = \frac1K \sum_k \big(p_k^* - p_k(a)\big), \qquad
+    v(a) = \frac1K \sum_k \big(p_k(a) - \bar p(a)\big)^2,
+
+for ``K`` posterior draws ``p_k = Phi(f_k)`` of the success probability, each with its own best
+throw ``p_k^*`` at the context (a search of the draw, as Thompson sampling does). ``v`` is the
+variance-based information ratio's information term: with each draw's best throw distinct, the
+variance of the success probability across the draws. Where the draws agree that an action is
+best, its regret is ~0 and it is thrown; where they disagree, the throw that separates them at
+the least expected cost is. A line where every miss is a re-sort wants exactly this: the
+cumulative misses of learning, not only the time to the ceiling.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+import torch
+from botorch.acquisition import AcquisitionFunction
+from botorch.utils.transforms import t_batch_mode_transform
+from torch import Tensor
+
+from bothrow.acquisition.base import Acquisition, optimize_actions
+from bothrow.errors import InvalidInput
+from bothrow.models.base import SuccessModel, normal_cdf
+from bothrow.objectives import Objective, Success
+
+__all__ = ["InformationDirected", "InformationRatio"]
+
+#: Floor of the regret and the information terms (their ratio stays finite).
+_TINY = 1e-12
+
+
+class DrawIndexed(AcquisitionFunction):
+    """Draw ``j`` of ``paths`` at each joint point whose last context column holds ``j``.
+
+    The searches of every draw's best throw run as one batch: the contexts are repeated once
+    per draw, tagged with the draw's index.
+    """
+
+    def __init__(self, model: SuccessModel, paths: Callable[..., Tensor], d_s: int) -> None:
+        super().__init__(model=model)  # type: ignore[arg-type]
+        self.paths = paths
+        self.d_s = d_s
+
+    @t_batch_mode_transform(expected_q=1)  # type: ignore[arg-type]
+    def forward(self, X: Tensor) -> Tensor:
+        """The tagged draw's latent at each of the ``b`` points."""
+        X = X.squeeze(-2)
+        which = X[:, self.d_s - 1].detach().round().long()
+        return self.paths(torch.cat([X[:, : self.d_s - 1], X[:, self.d_s :]], dim=-1), which)
+
+
+class InformationRatio(AcquisitionFunction):
+    """``-Delta(a) / sqrt(v(a))``, the information ratio's root, at ``X`` (``b x 1 x d``): ``b``.
+
+    Args:
+        model: The fitted model the draws come from.
+        paths: ``K`` posterior draws of the latent, ``paths(X)`` of shape ``batch x K``.
+        contexts: The contexts the draws' best values are known at, ``m x d_s``.
+        best: Each draw's best success probability at each context, ``m x K``.
+        optima: Each draw's best action at each context, ``m x K x d_a`` (the ratio's search
+            starts from them).
+    """
+
+    def __init__(
+        self,
+        model: SuccessModel,
+        paths: Callable[..., Tensor],
+        contexts: Tensor,
+        best: Tensor,
+        optima: Tensor,
+    ) -> None:
+        super().__init__(model=model)  # type: ignore[arg-type]
+        self.paths = paths
+        self.contexts = contexts
+        self.best = best
+        self.optima = optima
+
+    @t_batch_mode_transform(expected_q=1)  # type: ignore[arg-type]
+    def forward(self, X: Tensor) -> Tensor:
+        """Evaluate the negative log information ratio at each of the ``b`` points."""
+        X = X.squeeze(-2)
+        d_s = self.contexts.shape[-1]
+        row = torch.cdist(X[:, :d_s].detach(), self.contexts).argmin(dim=1)
+        p = normal_cdf(self.paths(X))
+        # A draw's search may have missed a better throw than its best: the best is at least p.
+        best = torch.maximum(self.best[row], p)
+        regret = (best - p).mean(-1)
+        info = p.var(-1, correction=0)
+        # -sqrt(ratio): the same order as the ratio, in units of the success probability's
+        # spread (so the search's tolerance means the same here as on a probability).
+        return -regret / torch.sqrt(info + _TINY)
+
+
+class InformationDirected(Acquisition):
+    """Throw the action of least squared expected regret per unit of information.
+
+    Needs a model that draws whole posterior functions (``sample_paths``: the GP classifier and
+    the physics-informed model).
+
+    Args:
+        draws: Posterior draws ``K`` behind each decision.
+        num_restarts: Starts of each search (the draws' and the ratio's).
+        raw_samples: Candidates screened for the starts.
+        num_features: Random Fourier features of each drawn path.
+    """
+
+    name = "ids"
+    deterministic = False
+    scale = None
+
+    def __init__(
+        self,
+        draws: int = 8,
+        num_restarts: int = 8,
+        raw_samples: int | None = 256,
+        num_features: int = 512,
+    ) -> None:
+        if isinstance(draws, bool) or not isinstance(draws, (int, np.integer)) or draws < 2:
+            raise InvalidInput(f"draws={draws!r} must be an integer >= 2")
+        super().__init__(num_restarts, raw_samples)
+        self.draws = int(draws)
+        self.num_features = int(num_features)
+
+    def set_objective(self, objective: Objective) -> None:
+        """Only ``success``: the ratio is defined on the success probability.
+
+        Raises:
+            InvalidInput: For any other objective.
+        """
+        if not isinstance(objective, Success):
+            raise InvalidInput(
+                f"policy ids maximises P(success); objective {objective.name!r} needs another "
+                "policy (ucb, ts, greedy)"
+            )
+        self.objective = objective
+
+    def function(
+        self, model: SuccessModel, contexts: Tensor, rng: np.random.Generator
+    ) -> AcquisitionFunction:
+        """The ratio of ``K`` fresh draws, each draw's best throw searched at ``contexts``."""
+        sample_paths = getattr(model, "sample_paths", None)
+        if sample_paths is None:
+            raise InvalidInput(
+                f"policy ids needs a model that draws posterior functions; {model.name!r} does not"
+            )
+        contexts = contexts.to(torch.float64).reshape(-1, contexts.shape[-1])
+        m, d_s = contexts.shape
+        d_a = int(model.dim) - d_s  # type: ignore[attr-defined]
+        k = self.draws
+        gen = torch.Generator().manual_seed(int(rng.integers(2**63 - 1)))
+        paths = sample_paths(gen, k, self.num_features)
+        # Every draw's best throw at every context, as one batched search.
+        tag = torch.arange(k, dtype=torch.float64).repeat_interleave(m).unsqueeze(-1)
+        tagged = torch.cat([contexts.repeat(k, 1), tag], dim=-1)
+        A = optimize_actions(
+            DrawIndexed(model, paths, d_s + 1),
+            tagged,
+            d_a,
+            rng,
+            num_restarts=self.num_restarts,
+            raw_samples=self.raw_samples,
+            maxiter=self.maxiter,
+            neighbours=0,
+        )
+        with torch.no_grad():
+            X = torch.cat([contexts.repeat(k, 1), A], dim=-1)
+            best = normal_cdf(paths(X, torch.arange(k).repeat_interleave(m)))
+        optima = A.reshape(k, m, d_a).transpose(0, 1)
+        return InformationRatio(model, paths, contexts, best.reshape(k, m).mT, optima)
+
+    def choose_many(
+        self,
+        model: SuccessModel,
+        contexts: Tensor,
+        action_dim: int,
+        rng: np.random.Generator,
+        seeds: Tensor | None = None,
+    ) -> Tensor:
+        """Minimise the ratio at each of ``m`` contexts, searching from the draws' best throws.
+
+        The ratio is often least at or near one draw's best throw: the two draws' best throws
+        of least ratio start a search each, beside half the usual starts from a screen a
+        quarter the size of the draws' own.
+        """
+        contexts = contexts.to(torch.float64).reshape(-1, contexts.shape[-1])
+        m = contexts.shape[0]
+        acqf = self.function(model, contexts, rng)
+        assert isinstance(acqf, InformationRatio)
+        optima = acqf.optima  # m x K x d_a
+        with torch.no_grad():
+            ratio = acqf(
+                torch.cat([contexts.unsqueeze(1).expand(-1, self.draws, -1), optima], -1).reshape(
+                    m * self.draws, 1, -1
+                )
+            ).reshape(m, self.draws)
+        top = ratio.topk(min(2, self.draws), dim=1).indices
+        picked = torch.gather(optima, 1, top.unsqueeze(-1).expand(-1, -1, action_dim))
+        starts = picked if seeds is None else torch.cat([seeds, picked], dim=1)
+        raw = None if self.raw_samples is None else max(self.num_restarts, self.raw_samples // 4)
+        return optimize_actions(
+            acqf,
+            contexts,
+            action_dim,
+            rng,
+            num_restarts=max(1, self.num_restarts // 2),
+            raw_samples=raw,
+            maxiter=self.maxiter,
+            seeds=starts,
+        )
+
+    def __repr__(self) -> str:
+        return f"InformationDirected(draws={self.draws})"

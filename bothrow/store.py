@@ -516,8 +516,11 @@ class Store:
 
     def _open_read_only(self, space: Space | None) -> None:
         p = Path(self.path)
-        if self.path == ":memory:" or not p.is_file():
-            raise StoreError(f"no throw log at {self.path!r}")
+        if self.path == ":memory:":
+            raise StoreError("a read-only throw log must be a file, not ':memory:'")
+        if not p.is_file():
+            what = "is a folder, not a throw log" if p.is_dir() else "does not exist"
+            raise StoreError(f"no throw log at {self.path!r}: the file {what}")
         uri = f"{p.resolve().as_uri()}?mode=ro"
         try:
             self._db = sqlite3.connect(uri, uri=True, timeout=30.0, isolation_level=None)
@@ -917,12 +920,23 @@ class Store:
             ) from exc
 
     def detections(self, run_id: int) -> list[dict[str, Any]]:
-        """A run's detected changes, in throw order: dicts with the columns of ``detections``."""
-        rows = self._db.execute(
-            "SELECT seq, change_seq, detected_at, adaptation, evidence FROM detections "
-            "WHERE run_id = ? ORDER BY seq",
-            (int(run_id),),
-        ).fetchall()
+        """A run's detected changes, in throw order: dicts with the columns of ``detections``.
+
+        A log written before detections were recorded (schema < 4) has none: a writable handle
+        migrates it when it opens, and a read-only one (the dashboard's) reads ``[]``.
+        """
+        try:
+            rows = self._db.execute(
+                "SELECT seq, change_seq, detected_at, adaptation, evidence FROM detections "
+                "WHERE run_id = ? ORDER BY seq",
+                (int(run_id),),
+            ).fetchall()
+        except sqlite3.OperationalError:
+            if self._db.execute(
+                "SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'detections'"
+            ).fetchone():
+                raise
+            return []
         return [
             {
                 "seq": int(r[0]),
@@ -985,26 +999,6 @@ class Store:
             have = {r[1] for r in self._db.execute("PRAGMA table_info(throws)")}
             self._columns = ", ".join(f if f in have else "NULL" for f in _THROW_FIELDS)
         return self._columns
-
-    def drift_detections(self, run_id: int) -> list[dict[str, Any]]:
-        """A run's recorded drift detections, oldest first, each row as a dict ([] if none).
-
-        Read defensively: a log without a detections table (every log written before drift
-        detection was recorded) has none, and any columns the table holds are returned as
-        they are (JSON text decoded).
-        """
-        names = {
-            r[0] for r in self._db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")
-        }
-        table = next((t for t in _DRIFT_TABLES if t in names), None)
-        if table is None:
-            return []
-        cols = [r[1] for r in self._db.execute(f"PRAGMA table_info({table})")]
-        where, params = ("WHERE run_id = ?", (int(run_id),)) if "run_id" in cols else ("", ())
-        rows = self._db.execute(f"SELECT * FROM {table} {where} ORDER BY rowid", params)
-        return [
-            {c: _maybe_json(v) for c, v in zip(cols, row, strict=True)} for row in rows.fetchall()
-        ]
 
     def figures(self, run_id: int, last: int = 100) -> dict[str, Any]:
         """A run's figures, computed in the database (quick at a million throws).
@@ -1191,19 +1185,6 @@ class Store:
             )
         log.info("imported %d throws from %s as run %d", len(records), path, run_id)
         return run_id
-
-
-#: Tables that may hold drift detections, in order of preference.
-_DRIFT_TABLES = ("drift", "drift_detections", "detections")
-
-
-def _maybe_json(v: Any) -> Any:
-    if isinstance(v, str) and v[:1] in ("{", "["):
-        try:
-            return json.loads(v)
-        except ValueError:
-            return v
-    return v
 
 
 def _with_run(rec: ThrowRecord, run_id: int) -> ThrowRecord:

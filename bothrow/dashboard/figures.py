@@ -107,7 +107,8 @@ def map_svg(m: dict[str, Any] | None, last_context: float | None = None) -> byte
     """The uncertainty map.
 
     P(success) of the greedy throw along the conveyor width with its band, and the band's
-    width: where the controller is unsure.
+    width, shaded where throws would teach the controller most
+    (:meth:`bothrow.maps.UncertaintyMap.teaches_most`).
     """
     fig = _figure(6.4, 4.0)
     top, bottom = fig.subplots(2, 1, sharex=True, height_ratios=(3, 1.6))
@@ -138,16 +139,17 @@ def map_svg(m: dict[str, Any] | None, last_context: float | None = None) -> byte
     if m["band_width"] is not None:
         width = np.asarray(m["band_width"])
         bottom.plot(s, width, color="#dd8452")
-        bottom.axhline(m["unsure_width"], color="#999", lw=0.8, ls=":")
+        unsure = m["unsure_width"]
+        bottom.axhline(unsure, color="#999", lw=0.8, ls=":", label=f"unsure above {unsure}")
         bottom.fill_between(
             s,
             0,
             width,
-            where=width > m["unsure_width"],
+            where=np.asarray(m["teaches_most"], dtype=bool),
             color="#dd8452",
             alpha=0.3,
             lw=0,
-            label="unsure: throws here would teach the controller most",
+            label="throws here would teach the controller most",
         )
         bottom.set_ylim(0, max(1.0, float(width.max()) * 1.05))
         bottom.legend(loc="upper left", fontsize=7)

@@ -9,9 +9,10 @@ fit on the same throws, up to the fit's random restarts.
 
 From the map it reports the greedy policy's predicted ESR over the belt (the mean of
 ``P(success)`` at the greedy action over an even grid of contexts, i.e. objects spread evenly
-across the belt) with the mean of the pointwise 5-95% band, and where the controller is unsure:
-the contexts whose band is wider than :data:`UNSURE_WIDTH`, where throws would teach the
-controller most.
+across the belt) with the mean of the pointwise 5-95% band, and where throws would teach the
+controller most: the contexts :meth:`bothrow.maps.UncertaintyMap.teaches_most` marks (the
+widest tenth of the belt among those whose band is wider than
+:data:`bothrow.maps.UNSURE_WIDTH`), the same as the maps drawn by ``bothrow map``.
 """
 
 from __future__ import annotations
@@ -27,32 +28,21 @@ import numpy as np
 
 from bothrow.store import RunInfo
 
-__all__ = ["UNSURE_WIDTH", "MapWorker", "map_figures", "unsure_regions"]
+__all__ = ["MapWorker", "map_figures", "unsure_regions"]
 
 log = logging.getLogger(__name__)
 
-#: A context is "unsure" where the 5-95% band of P(success) at its greedy throw is wider.
-UNSURE_WIDTH = 0.2
 
-
-def unsure_regions(s: np.ndarray, width: np.ndarray, threshold: float) -> list[list[float]]:
-    """The intervals ``[s_start, s_end]`` of the grid where ``width > threshold``.
+def unsure_regions(s: np.ndarray, mask: np.ndarray) -> list[list[float]]:
+    """The intervals ``[s_start, s_end]`` of the grid where ``mask`` holds.
 
     Example:
         >>> import numpy as np
-        >>> unsure_regions(np.array([0.0, 0.1, 0.2, 0.3]), np.array([0.3, 0.1, 0.5, 0.4]), 0.2)
+        >>> unsure_regions(np.array([0.0, 0.1, 0.2, 0.3]), np.array([True, False, True, True]))
         [[0.0, 0.0], [0.2, 0.3]]
     """
-    out: list[list[float]] = []
-    start = None
-    for i, w in enumerate(width):
-        if w > threshold and start is None:
-            start = i
-        if start is not None and (w <= threshold or i == len(width) - 1):
-            end = i if w > threshold else i - 1
-            out.append([float(s[start]), float(s[end])])
-            start = None
-    return out
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], np.asarray(mask, dtype=int), [0]])))
+    return [[float(s[a]), float(s[b - 1])] for a, b in zip(edges[::2], edges[1::2], strict=True)]
 
 
 def map_figures(m: Any, seq: int) -> dict[str, Any]:
@@ -62,6 +52,8 @@ def map_figures(m: Any, seq: int) -> dict[str, Any]:
         m: The map.
         seq: Sequence number of the last throw the model was fitted on.
     """
+    from bothrow.maps import UNSURE_WIDTH
+
     s = m.s
     out: dict[str, Any] = {
         "seq": int(seq),
@@ -82,20 +74,22 @@ def map_figures(m: Any, seq: int) -> dict[str, Any]:
         "esr_upper": None,
         "band_width": None,
         "unsure": [],
+        "teaches_most": None,
         "most_unsure": None,
         "unsure_width": UNSURE_WIDTH,
         "observed_s": m.observed_contexts[:, m.context_axis].tolist(),
         "observed_outcomes": m.observed_outcomes.tolist(),
     }
-    if m.has_uncertainty and m.lower is not None and m.upper is not None:
-        width = m.upper - m.lower
+    width, teach = m.band_width, m.teaches_most()
+    if m.has_uncertainty and width is not None and teach is not None:
         out.update(
             lower=m.lower.tolist(),
             upper=m.upper.tolist(),
             esr_lower=float(np.mean(m.lower)),
             esr_upper=float(np.mean(m.upper)),
             band_width=width.tolist(),
-            unsure=unsure_regions(s, width, UNSURE_WIDTH),
+            unsure=unsure_regions(s, teach),
+            teaches_most=teach.tolist(),
             most_unsure={"s": float(s[int(np.argmax(width))]), "width": float(np.max(width))},
         )
     return out

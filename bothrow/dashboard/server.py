@@ -320,7 +320,7 @@ class Dashboard:
             new = list(store.iter_throws(self.info.id, after=max(last - 1, 0)))
             if new and new[0].seq == last and new[0] == self.state.recent[-1]:
                 new = new[1:]
-            drift = store.drift_detections(self.info.id)
+            drift = store.detections(self.info.id)
             self._read_error = None
         except Exception as exc:  # noqa: BLE001 - the log may be mid-migration or gone
             self._read_error = f"{type(exc).__name__}: {exc}"

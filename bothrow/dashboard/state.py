@@ -80,6 +80,10 @@ class RunState:
         self.recent: deque[ThrowRecord] = deque(maxlen=max(RECENT_THROWS, self.window))
         self._known_recent: deque[int] = deque(maxlen=self.window)
         self._evidence: dict[int, str] = {}
+        #: Over the throws whose cell reported a cycle time: how many, their total, successes.
+        self.cycle_known = 0
+        self.cycle_total_s = 0.0
+        self.cycle_successes = 0
 
     def add(self, rec: ThrowRecord) -> None:
         """Take in the run's next stored throw, or the last one again.
@@ -88,8 +92,11 @@ class RunState:
         the last throw once more with the next ones; that second reading replaces the first.
         """
         if rec.seq == self.last_seq and self.recent:
+            self._count_cycle(self.recent[-1], -1)
+            self._count_cycle(rec, 1)
             self.recent[-1] = rec
             return
+        self._count_cycle(rec, 1)
         self.throws += 1
         self.last_seq = rec.seq
         if rec.outcome == 1:
@@ -110,6 +117,34 @@ class RunState:
             self._evidence[rec.seq] = path
             while len(self._evidence) > self.recent.maxlen:  # type: ignore[operator]
                 del self._evidence[next(iter(self._evidence))]
+
+    def _count_cycle(self, rec: ThrowRecord, sign: int) -> None:
+        if rec.cycle_s is not None:
+            self.cycle_known += sign
+            self.cycle_total_s += sign * rec.cycle_s
+            self.cycle_successes += sign * (rec.outcome == 1)
+
+    def cycle(self) -> dict[str, Any]:
+        """Mean cycle time and objects sorted per minute, as ``bothrow runs`` counts them.
+
+        Over the throws whose cell reported a cycle time (trigger to ready for the next pick):
+        the run's mean (``mean_ms``, as :attr:`bothrow.store.RunInfo.cycle_s`), successes per
+        minute of cycle time, misses counted as lost time (``sorted_per_min``, as
+        :attr:`~bothrow.store.RunInfo.sorted_per_minute`), and the same over the last
+        ``window`` throws. None where no throw has one (a log written before cycle times).
+        """
+        recent = [r for r in list(self.recent)[-self.window :] if r.cycle_s is not None]
+        total = sum(r.cycle_s for r in recent if r.cycle_s is not None)
+        known = self.cycle_known
+        return {
+            "known": known,
+            "window": self.window,
+            "mean_ms": 1e3 * self.cycle_total_s / known if known else None,
+            "sorted_per_min": 60.0 * self.cycle_successes / self.cycle_total_s if known else None,
+            "sorted_per_min_recent": 60.0 * sum(r.outcome == 1 for r in recent) / total
+            if recent
+            else None,
+        }
 
     def evidence_path(self, seq: int) -> Path | None:
         """The evidence image the log names for throw ``seq`` (a recent one), if it exists.
@@ -249,5 +284,6 @@ class RunState:
             "last_throw_age_s": None if last_at is None else max(now - last_at, 0.0),
             "refit": self.refit_state(),
             "time_split_ms": self.time_split(),
+            "cycle": self.cycle(),
             "last_throws": self.last_throws(),
         }

@@ -35,6 +35,7 @@ Example:
 """
 
 from bothrow.maps.compute import (
+    UNSURE_WIDTH,
     DistanceMap,
     Evaluation,
     HeatMap,
@@ -52,6 +53,7 @@ from bothrow.maps.plot import plot_distance, plot_heat, plot_map
 __all__ = [
     "DistanceMap",
     "Evaluation",
+    "UNSURE_WIDTH",
     "HeatMap",
     "Truth",
     "UncertaintyMap",

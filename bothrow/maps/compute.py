@@ -21,6 +21,7 @@ __all__ = [
     "DistanceMap",
     "Evaluation",
     "HeatMap",
+    "UNSURE_WIDTH",
     "Truth",
     "UncertaintyMap",
     "band_name",
@@ -35,6 +36,12 @@ __all__ = [
 Truth = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
 _CHUNK = 4096
+
+#: The controller is unsure of a throw whose band of ``P(success)`` is wider than this (the
+#: 5-95% band: wider than 0.2 means it cannot tell 0.7 from 0.9). Below it everywhere, no throw
+#: is worth making to learn (:meth:`UncertaintyMap.teaches_most`); the maps and the dashboard
+#: both mark "unsure" with it.
+UNSURE_WIDTH = 0.2
 
 
 @dataclass(frozen=True)
@@ -219,29 +226,39 @@ class UncertaintyMap:
             return None
         return self.upper - self.lower
 
-    def teaches_most(self, share: float = 0.1) -> np.ndarray | None:
-        """Where throws would teach the controller most: the widest band along the belt.
+    def teaches_most(
+        self, share: float = 0.1, min_width: float = UNSURE_WIDTH
+    ) -> np.ndarray | None:
+        """Where throws would teach the controller most: where it is unsure, and most so.
 
         The band of ``P(success)`` at the greedy action is where the controller is least sure
         of the throw it would make; an outcome there narrows it most. The operator's reading of
-        the latent posterior standard deviation, in the probability's own units.
+        the latent posterior standard deviation, in the probability's own units. The marked
+        contexts are the widest ``share`` of the belt among those where the controller is
+        unsure (band wider than ``min_width``): early in a run, the widest tenth rather than the
+        whole belt; once the band is narrow everywhere, none. The maps (:func:`plot_map`) and
+        the dashboard mark the same contexts.
 
         Args:
-            share: Fraction of the grid marked: the points whose band is at least as wide as
-                the ``1 - share`` quantile of the band widths.
+            share: Fraction of the grid marked at most: the points whose band is at least as
+                wide as the ``1 - share`` quantile of the band widths.
+            min_width: Least band width marked (:data:`UNSURE_WIDTH`; 0 marks the widest
+                ``share`` whatever its width).
 
         Returns:
             A boolean mask over the grid, shape ``m`` (None without a band).
 
         Raises:
-            InvalidInput: For a ``share`` outside (0, 1].
+            InvalidInput: For a ``share`` outside (0, 1] or a negative ``min_width``.
         """
         if not 0.0 < share <= 1.0:
             raise InvalidInput(f"share={share!r} must be in (0, 1]")
+        if not min_width >= 0.0:
+            raise InvalidInput(f"min_width={min_width!r} must be >= 0")
         width = self.band_width
         if width is None:
             return None
-        return width >= np.quantile(width, 1.0 - share)
+        return (width >= np.quantile(width, 1.0 - share)) & (width > min_width)
 
     @property
     def context_columns(self) -> list[str]:

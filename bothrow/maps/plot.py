@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from bothrow.errors import InvalidInput
-from bothrow.maps.compute import DistanceMap, UncertaintyMap, band_name
+from bothrow.maps.compute import UNSURE_WIDTH, DistanceMap, UncertaintyMap, band_name
 
 __all__ = ["plot_distance", "plot_heat", "plot_map"]
 
@@ -102,6 +102,7 @@ def plot_map(
     if m.has_uncertainty and width is not None and teach is not None:
         ax.plot(s, width, color="C0", lw=2, label=f"width of the {band_name(m.level)} band")
         _shade(ax, s, teach, label="throws here would teach\nthe controller most")
+        ax.axhline(UNSURE_WIDTH, color="0.5", lw=0.8, ls=":", label=f"unsure above {UNSURE_WIDTH}")
         ax.set_ylabel("band width of P(success)")
         ax.set_ylim(0.0, 1.02)
         latent = ax.twinx()

@@ -3,12 +3,14 @@ from __future__ import annotations
 import copy
 import csv
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
 from scipy.stats import norm
 
 from bothrow import Controller, maps
+from bothrow.dashboard.mapper import map_figures
 from bothrow.errors import InvalidInput
 from sims import ProjectileCell
 
@@ -234,8 +236,19 @@ def test_figures_name_the_preset_and_say_where_throws_teach_most(
     fig = maps.plot_map(gp_map)
     assert fig._suptitle.get_text() == "gp-ucb after 40 throws"
     width = gp_map.band_width
+    assert width.max() > maps.UNSURE_WIDTH  # 40 throws: unsure somewhere
     teach = gp_map.teaches_most(0.25)
-    assert teach[np.argmax(width)] and teach.sum() == np.sum(width >= np.quantile(width, 0.75))
+    widest = width >= np.quantile(width, 0.75)
+    assert teach[np.argmax(width)] and np.array_equal(teach, widest & (width > maps.UNSURE_WIDTH))
+    assert np.array_equal(gp_map.teaches_most(0.25, min_width=0.0), widest)
+    # Sure everywhere (a band no wider than the threshold): nowhere is worth a throw to learn.
+    mid = (gp_map.lower + gp_map.upper) / 2
+    sure = replace(gp_map, lower=mid - 0.05, upper=mid + 0.05)
+    assert not sure.teaches_most().any() and sure.teaches_most(min_width=0.05).any()
+    # The dashboard marks the same contexts.
+    figures = map_figures(gp_map, 40)
+    assert figures["teaches_most"] == gp_map.teaches_most().tolist()
+    assert figures["unsure_width"] == maps.UNSURE_WIDTH
     assert gp_map.summary()["widest_band"]["width"] == pytest.approx(width.max())
     sure = fig.axes[1]
     assert sure.get_ylabel() == "band width of P(success)"
@@ -245,6 +258,8 @@ def test_figures_name_the_preset_and_say_where_throws_teach_most(
     assert any("latent posterior std" in a.get_ylabel() for a in fig.axes if a is not sure)
     with pytest.raises(InvalidInput, match="share=0"):
         gp_map.teaches_most(0)
+    with pytest.raises(InvalidInput, match="min_width=-0.1"):
+        gp_map.teaches_most(min_width=-0.1)
 
 
 def test_distance_figure_runs_as_the_context_axis_and_keeps_the_band_visible(

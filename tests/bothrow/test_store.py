@@ -501,20 +501,34 @@ def test_a_read_only_handle_reads_a_schema_1_log_without_migrating_it(tmp_path):
     con.close()
 
 
-def test_drift_detections_are_read_defensively(db):
+def test_a_read_only_handle_reads_detections_and_none_from_an_older_log(db):
     with Store(db, space=paper_space()) as st:
         run = st.start_run({"cell": "x"})
-        assert st.drift_detections(run) == []
+        st.record(_rec(run, 1))
+        st.record(_rec(run, 2))
+        assert st.detections(run) == []
+        st.record_detection(run, 2, 1, "window", {"llr": 7.5})
+    with Store(db, read_only=True) as st:
+        (d,) = st.detections(run)
+        assert (d["seq"], d["change_seq"], d["adaptation"], d["evidence"]) == (
+            2,
+            1,
+            "window",
+            {"llr": 7.5},
+        )
+        assert st.detections(run + 1) == []
+    # A log of schema 3 has no detections table; read-only, it is not migrated.
     con = sqlite3.connect(db)
-    con.execute("CREATE TABLE drift (run_id INTEGER, seq INTEGER, kind TEXT, evidence TEXT)")
-    con.execute("INSERT INTO drift VALUES (?, 40, 'step', ?)", (run, '{"llr": 7.5}'))
-    con.execute("INSERT INTO drift VALUES (?, 9, 'step', '{}')", (run + 1,))
+    con.execute("DROP TABLE detections")
+    con.execute("UPDATE meta SET value = '3' WHERE key = 'schema_version'")
     con.commit()
     con.close()
     with Store(db, read_only=True) as st:
-        assert st.drift_detections(run) == [
-            {"run_id": run, "seq": 40, "kind": "step", "evidence": {"llr": 7.5}}
-        ]
+        assert st.detections(run) == [] and len(st.throws(run)) == 2
+    con = sqlite3.connect(db)
+    tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+    con.close()
+    assert "detections" not in tables
 
 
 def _as_schema_2(db):

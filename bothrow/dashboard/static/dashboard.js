@@ -47,6 +47,14 @@ function showTiles(st) {
   setValue("rate", rate === null ? "–" : `${num(rate, rate >= 100 ? 0 : 1)}/min`, rate);
   $("last-throw").textContent = st.last_throw_age_s === null ? "no throw yet"
     : `last throw #${st.last_seq}, ${num(st.last_throw_age_s, 0)} s ago`;
+  const c = st.cycle;
+  setValue("cycle", c.mean_ms === null ? "–" : `${num(c.mean_ms, 0)} ms`, c.mean_ms);
+  const spm = $("cycle-sub");
+  spm.dataset.value = c.sorted_per_min === null ? "" : String(c.sorted_per_min);
+  spm.dataset.recent = c.sorted_per_min_recent === null ? "" : String(c.sorted_per_min_recent);
+  spm.textContent = c.mean_ms === null ? "– sorted/min: the log has no cycle times" :
+    `${num(c.sorted_per_min, 1)} sorted/min (misses as lost time), last ${c.window}: ` +
+    `${num(c.sorted_per_min_recent, 1)}/min; over ${c.known} timed throws`;
   const r = st.refit;
   setValue("refit-n", r.model_n === null || r.model_n === undefined ? "–" : `n = ${r.model_n}`, r.model_n);
   $("refit").textContent = r.model_n === null || r.model_n === undefined ? "no model yet" :
@@ -71,12 +79,12 @@ function showMapNote(st) {
   if (m.band_width === null) { el.textContent = `(${m.model} has no credible band)`; return; }
   const cm = (s) => (100 * s).toFixed(1);
   if (!m.unsure.length) {
-    el.textContent = `— sure everywhere: band narrower than ${m.unsure_width} at every position`;
+    el.textContent = `— sure everywhere: band no wider than ${m.unsure_width} at any position`;
     return;
   }
   const where = m.unsure.map(([a, b]) => a === b ? `${cm(a)} cm` : `${cm(a)} to ${cm(b)} cm`).join(", ");
-  el.textContent = `— unsure at ${where} (widest band ${num(m.most_unsure.width, 2)} at ` +
-    `${cm(m.most_unsure.s)} cm): throws there would teach the controller most`;
+  el.textContent = `— throws would teach the controller most at ${where} (unsure: band wider ` +
+    `than ${m.unsure_width}; widest ${num(m.most_unsure.width, 2)} at ${cm(m.most_unsure.s)} cm)`;
 }
 
 function showDrift(st) {

@@ -204,8 +204,9 @@ def test_camera_calibrate_refuses_a_bad_margin_before_opening_the_camera(tmp_pat
         ["runs", "--store", "{db}"],
         ["runs", "--store", "{db}", "--export", "1", "{tmp}/out.csv"],
         ["map", "--store", "{db}", "--out", "{tmp}/maps"],
+        ["dashboard", "--store", "{db}", "--bind", "127.0.0.1:0"],
     ],
-    ids=["learn-resume", "runs", "runs-export", "map"],
+    ids=["learn-resume", "runs", "runs-export", "map", "dashboard"],
 )
 def test_a_mistyped_store_is_reported_missing_and_not_created(tmp_path, capsys, args):
     db = tmp_path / "typo.db"

@@ -9,9 +9,9 @@ from typing import Any
 
 import pytest
 
-from bothrow import Controller
+from bothrow import Controller, paper_space
 from bothrow.loop import Paced, run
-from bothrow.store import Store
+from bothrow.store import Store, ThrowRecord
 
 ROOT = Path(__file__).resolve().parents[3]
 _spec = importlib.util.spec_from_file_location("check_site", ROOT / "docs" / "check_site.py")
@@ -109,3 +109,26 @@ def raw_throws(path: Path, run_id: int, last_seq: int) -> list[sqlite3.Row]:
         ).fetchall()
     finally:
         db.close()
+
+
+def static_log(path: Path, n: int = 6, evidence: dict[int, str] | None = None) -> int:
+    """A finished run of ``n`` throws logged without a time split or cycle times (an old log)."""
+    with Store(path, space=paper_space()) as st:
+        run = st.start_run({"cell": "sim:projectile", "preset": "gp-ucb", "seed": 0})
+        for seq in range(1, n + 1):
+            details = {"evidence": evidence[seq]} if evidence and seq in evidence else {}
+            st.record(
+                ThrowRecord(
+                    run,
+                    seq,
+                    100.0 + seq,
+                    100.5 + 2 * seq,
+                    (0.01 * seq,),
+                    (0.08, 0.07, 0.06),
+                    seq % 2,
+                    details=details,
+                    decision_s=1e-3 * seq,
+                    model_n=seq - 1,
+                )
+            )
+    return run

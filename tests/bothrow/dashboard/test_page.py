@@ -15,9 +15,10 @@ import pytest
 from bothrow.cell import open_cell
 from bothrow.cell.emulator import Emulator
 from bothrow.dashboard import Dashboard
+from bothrow.store import Store
 from sims import ProjectileCell
 
-from .conftest import raw_throws
+from .conftest import raw_throws, static_log
 
 #: Screenshots go here when set (the docs' figures are made so), else into the test's folder.
 SHOTS = os.environ.get("BOTHROW_SCREENSHOTS")
@@ -41,6 +42,8 @@ READ_PAGE = """() => {
     successRecent: v('success-recent'), successRecentText: t('success-recent'),
     rate: v('rate'), refitN: v('refit-n'), esr: v('esr'), esrText: t('esr'), esrBand: t('esr-band'),
     split, rows, figs, drift: t('drift'), unsure: t('unsure'),
+    cycle: v('cycle'), cycleText: t('cycle'), sortedPerMin: v('cycle-sub'),
+    sortedRecent: document.getElementById('cycle-sub').dataset.recent, cycleSub: t('cycle-sub'),
   };
 }"""
 
@@ -103,8 +106,25 @@ def _assert_matches_store(
     phases = [("decision", "decision_s"), ("robot", "robot_s"), ("commit", "commit_s")]
     for phase, col in phases[:2] if live else phases:
         values = [r[col] for r in recent if r[col] is not None]
+        if not values:
+            assert seen["split"][phase] == ""
+            continue
         assert float(seen["split"][phase]) == pytest.approx(1e3 * sum(values) / len(values))
     assert seen["split"]["detect"] == "" or all(r["detect_s"] is not None for r in recent[:1])
+    timed = [r for r in rows if r["cycle_s"] is not None]
+    if timed:
+        total = sum(r["cycle_s"] for r in timed)
+        assert float(seen["cycle"]) == pytest.approx(1e3 * total / len(timed), rel=1e-9)
+        assert seen["cycleText"] == f"{1e3 * total / len(timed):.0f} ms"
+        sorted_per_min = 60.0 * sum(r["outcome"] == 1 for r in timed) / total
+        assert float(seen["sortedPerMin"]) == pytest.approx(sorted_per_min, rel=1e-9)
+        assert seen["cycleSub"].startswith(f"{sorted_per_min:.1f} sorted/min (misses as lost")
+        last = [r for r in rows[-window:] if r["cycle_s"] is not None]
+        recent = 60.0 * sum(r["outcome"] == 1 for r in last) / sum(r["cycle_s"] for r in last)
+        assert float(seen["sortedRecent"]) == pytest.approx(recent, rel=1e-9)
+    else:
+        assert (seen["cycle"], seen["cycleText"], seen["sortedPerMin"]) == ("", "–", "")
+        assert seen["cycleSub"] == "– sorted/min: the log has no cycle times"
     shown = seen["rows"]
     assert [r["seq"] for r in shown] == [r["seq"] for r in rows[-12:]][::-1]
     names = {1: "SUCCESS", 0: "FAILURE", -1: "UNKNOWN"}
@@ -135,6 +155,12 @@ def test_the_page_follows_a_simulated_run(browser: Any, loop_thread: Any, tmp_pa
         _wait(page, FIGURES_LOADED)
         seen = page.evaluate(READ_PAGE)
         _assert_matches_store(seen, store, lt.run_id, 50)
+        # The cycle figures are those of bothrow's own reading of the log (and of `bothrow runs`).
+        with Store(store, read_only=True) as st:
+            info = st.run(lt.run_id)
+        assert info.cycle_known == 20 and info.cycle_s is not None
+        assert float(seen["cycle"]) == pytest.approx(1e3 * info.cycle_s, rel=1e-9)
+        assert float(seen["sortedPerMin"]) == pytest.approx(info.sorted_per_minute, rel=1e-9)
         with urllib.request.urlopen(dash.url + "api/state") as r:
             state = json.load(r)
         m = state["map"]
@@ -184,3 +210,16 @@ def test_the_page_shows_the_emulated_cell_with_camera_evidence(
             cell.close()
     assert errors == []
     assert not math.isnan(float(seen["successRecent"]))
+
+
+def test_a_log_without_cycle_times_shows_dashes_not_figures(browser: Any, tmp_path: Path) -> None:
+    db = tmp_path / "old.db"
+    run = static_log(db)
+    with Dashboard(db, run, port=0, poll=0.2, map_interval=None) as dash:
+        page, errors = _open(browser, dash.url)
+        _wait(page, "Number(document.body.dataset.lastSeq) >= 6")
+        seen = page.evaluate(READ_PAGE)
+        _assert_matches_store(seen, db, run, 50)
+        assert seen["cycleText"] == "–"
+        page.close()
+    assert errors == []

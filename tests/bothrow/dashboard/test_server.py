@@ -9,38 +9,16 @@ from pathlib import Path
 
 import pytest
 
-from bothrow import paper_space
 from bothrow.cli import main
 from bothrow.dashboard import Dashboard, parse_bind
 from bothrow.errors import InvalidInput, StoreError
-from bothrow.store import Store, ThrowRecord
+
+from .conftest import static_log as _log
 
 PNG = bytes.fromhex(
     "89504e470d0a1a0a0000000d4948445200000001000000010806000000"
     "1f15c4890000000d49444154789c6360f8cfc0f01f0005000201e5270ede0000000049454e44ae426082"
 )
-
-
-def _log(path: Path, n: int = 6, evidence: dict[int, str] | None = None) -> int:
-    with Store(path, space=paper_space()) as st:
-        run = st.start_run({"cell": "sim:projectile", "preset": "gp-ucb", "seed": 0})
-        for seq in range(1, n + 1):
-            details = {"evidence": evidence[seq]} if evidence and seq in evidence else {}
-            st.record(
-                ThrowRecord(
-                    run,
-                    seq,
-                    100.0 + seq,
-                    100.5 + 2 * seq,
-                    (0.01 * seq,),
-                    (0.08, 0.07, 0.06),
-                    seq % 2,
-                    details=details,
-                    decision_s=1e-3 * seq,
-                    model_n=seq - 1,
-                )
-            )
-    return run
 
 
 def _get(
@@ -91,6 +69,13 @@ def test_the_page_and_its_state_are_served_read_only(tmp_path: Path) -> None:
         assert state["success_recent"] == {"window": 50, "n": 6, "successes": 3, "rate": 0.5}
         assert state["throw_rate_per_min"] == pytest.approx(60 * 5 / 10)
         assert state["drift"] == []
+        assert state["cycle"] == {
+            "known": 0,
+            "window": 50,
+            "mean_ms": None,
+            "sorted_per_min": None,
+            "sorted_per_min_recent": None,
+        }
         for method in ("POST", "PUT", "DELETE"):
             assert _get(dash.url + "api/state", method=method)[0] == 405
         assert _get(dash.url + "nothing-here")[0] == 404

@@ -469,7 +469,9 @@ register_preset(
 )
 # Each evaluation of the landing integrals costs more than a batch of them: search without
 # gradients (maxiter 0: a Sobol screen, then shrinking local clouds around the best starts), and
-# screen 512 candidates per context, not 128.
+# screen 512 candidates per context, not 128. The policy is information-directed sampling: on
+# cells drawn from the prior and on the rim world it misses about half as many stones while
+# learning as Thompson sampling, as fast to 90% (docs/studies/physics.md).
 _PHYSICS_SEARCH = {"num_restarts": 4, "raw_samples": 512, "maxiter": 0}
 _PHYSICS_CHOICES = {
     "policy": {
@@ -485,12 +487,12 @@ register_preset(
     Preset(
         "gp-phys",
         "Physics-informed model, binary outcomes: landing physics with learned unknowns and a "
-        "GP residual; Thompson sampling (policy=ts|greedy|ucb|ts-greedy with greedy_rate, "
-        "greedy=mean|lcb). Options: cell (a cell description file, TOML or JSON; the paper's "
-        "cell by default), particles, predict_particles, residual, residual_scale, and the "
-        "residual GP's options.",
+        "GP residual; information-directed sampling (policy=ids|ts|greedy|ucb|ts-greedy with "
+        "greedy_rate, draws for ids; greedy=mean|lcb). Options: cell (a cell description "
+        "file, TOML or JSON; the paper's cell by default), particles, predict_particles, "
+        "residual, residual_scale, and the residual GP's options.",
         model="physics",
-        policy="ts",
+        policy="ids",
         search=_PHYSICS_SEARCH,
         choices=_PHYSICS_CHOICES,
     )
@@ -500,7 +502,7 @@ register_preset(
         "gp-phys-sides",
         "gp-phys that also learns from where a miss landed (short or long), when told.",
         model="physics",
-        policy="ts",
+        policy="ids",
         model_options={"sides": True},
         search=_PHYSICS_SEARCH,
         choices=_PHYSICS_CHOICES,

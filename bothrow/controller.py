@@ -13,8 +13,8 @@ import torch
 from torch import Tensor
 
 from bothrow._threads import single_threaded
-from bothrow.acquisition.base import Acquisition
-from bothrow.acquisition.greedy import Greedy
+from bothrow.acquisition.base import Policy
+from bothrow.acquisition.greedy import GreedyPolicy
 from bothrow.errors import FitWarning, InvalidInput
 from bothrow.models.base import SuccessModel
 from bothrow.models.cycle import CycleTimeModel
@@ -43,7 +43,7 @@ class Controller:
         refit_every: Refit after this many known outcomes (1: after every throw; 0: never on
             its own, only when :meth:`refit` is called).
         seed: Seed or generator for every random choice.
-        greedy: How :meth:`best` is optimised (defaults to :class:`Greedy` with the
+        greedy: How :meth:`best` is optimised (defaults to :class:`GreedyPolicy` with the
             acquisition's restart settings).
         name: Name for reports (the preset name for presets).
         initial_design: :meth:`act` throws the first this many actions from a scrambled Sobol
@@ -70,10 +70,10 @@ class Controller:
         self,
         space: Space,
         model: SuccessModel,
-        acquisition: Acquisition,
+        acquisition: Policy,
         refit_every: int = 1,
         seed: int | np.random.Generator | None = None,
-        greedy: Acquisition | None = None,
+        greedy: Policy | None = None,
         name: str | None = None,
         initial_design: int = 0,
         objective: str | Objective | None = None,
@@ -92,7 +92,7 @@ class Controller:
         self.space = space
         self.model = model
         self.acquisition = acquisition
-        self.greedy = greedy or Greedy(acquisition.num_restarts, acquisition.raw_samples)
+        self.greedy = greedy or GreedyPolicy(acquisition.num_restarts, acquisition.raw_samples)
         self.refit_every = int(refit_every)
         self.rng = np.random.default_rng(seed)
         self.initial_design = int(initial_design)
@@ -150,7 +150,7 @@ class Controller:
 
         Example:
             >>> Controller.preset("gp-ucb:kappa=2", seed=0).acquisition
-            UpperConfidenceBound(kappa=2.0)
+            UCBPolicy(kappa=2.0)
         """
         name, options = parse_spec(name)
         preset = get_preset(name)
@@ -313,11 +313,8 @@ class Controller:
             n: The snapshot ``X`` and ``y`` were taken from (None: all outcomes so far).
         """
         model = self.model if self._next_model is None else self._next_model
-        if getattr(model, "uses_sides", False):
-            side = self.miss_sides(n)
-            new = model.fitted(X, y, seed=seed, side=side)  # type: ignore[call-arg]
-        else:
-            new = model.fitted(X, y, seed=seed)
+        side = self.miss_sides(n) if model.uses_sides else None
+        new = model.fitted(X, y, seed=seed, side=side)
         if self.objective.needs_cycle_time:
             new.cycle = self._fit_cycle(X, seed, n)
         return new
@@ -398,7 +395,7 @@ class Controller:
 
     @single_threaded
     def _decide(
-        self, acquisition: Acquisition, context: Any, rng: np.random.Generator | None
+        self, acquisition: Policy, context: Any, rng: np.random.Generator | None
     ) -> np.ndarray:
         rng = self.rng if rng is None else rng
         u = self._context_unit(context)
@@ -443,7 +440,7 @@ class Controller:
 
     @single_threaded
     def _decide_many(
-        self, acquisition: Acquisition, contexts: Any, rng: np.random.Generator | None
+        self, acquisition: Policy, contexts: Any, rng: np.random.Generator | None
     ) -> np.ndarray:
         rng = self.rng if rng is None else rng
         S = self.space.context.validate_batch(contexts)

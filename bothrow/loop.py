@@ -46,7 +46,7 @@ from array import array
 from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -56,9 +56,13 @@ from bothrow._threads import one_thread
 from bothrow.drift import ADAPTATIONS, DEFAULT_ADAPT, BernoulliCusum, Detection
 from bothrow.errors import FitWarning, InvalidInput
 from bothrow.models.base import SuccessModel
+from bothrow.space import Space
 from bothrow.store import Store, ThrowRecord
 from bothrow.table import DecisionTable, build_table, tabulated_acquisitions
-from bothrow.types import Outcome
+from bothrow.types import Cell, Outcome
+
+if TYPE_CHECKING:
+    from bothrow.controller import Controller
 
 __all__ = [
     "DEFAULT_MAX_STALENESS",
@@ -250,7 +254,7 @@ class Refitter:
 
     def __init__(
         self,
-        controller: Any,
+        controller: Controller,
         seed: int | None = None,
         table: bool = True,
         table_size: int = 101,
@@ -461,7 +465,7 @@ class Refitter:
 
 
 def _prediction(
-    model: SuccessModel, space: Any, context: np.ndarray, action: np.ndarray
+    model: SuccessModel, space: Space, context: np.ndarray, action: np.ndarray
 ) -> tuple[float | None, float | None, float | None]:
     if not model.is_fitted:
         return None, None, None
@@ -489,7 +493,7 @@ class Paced:
         period: Seconds between arrivals (``>= 0``; 0 does not pace).
     """
 
-    def __init__(self, cell: Any, period: float) -> None:
+    def __init__(self, cell: Cell, period: float) -> None:
         if not float(period) >= 0.0:
             raise InvalidInput(f"pace period={period!r} s must be >= 0")
         self.cell = cell
@@ -504,7 +508,7 @@ class Paced:
         self._next = max(self._next, time.monotonic() - self.period) + self.period
         return self.cell.next_object()
 
-    def throw(self, context: Any, action: Any) -> Any:
+    def throw(self, context: Any, action: np.ndarray) -> Outcome:
         """Throw on the wrapped cell."""
         return self.cell.throw(context, action)
 
@@ -570,7 +574,7 @@ def _adapt(
     found: Detection,
     start: int,
     mode: str,
-    controller: Any,
+    controller: Controller,
     refitter: Refitter,
     store: Store,
     run_id: int,
@@ -589,7 +593,7 @@ def _adapt(
     return time.perf_counter() - t0
 
 
-def resume_adaptation(controller: Any, store: Store, run_id: int, offset: int = 0) -> bool:
+def resume_adaptation(controller: Controller, store: Store, run_id: int, offset: int = 0) -> bool:
     """Put a resumed run's controller back in the state its last adaptation left it in.
 
     A resumed controller is fed every stored throw of the run (:meth:`Store.warm_start`); if
@@ -624,8 +628,8 @@ def resume_adaptation(controller: Any, store: Store, run_id: int, offset: int = 
 
 
 def run(
-    cell: Any,
-    controller: Any,
+    cell: Cell,
+    controller: Controller,
     store: Store,
     throws: int | None = None,
     *,

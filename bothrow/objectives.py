@@ -19,8 +19,8 @@ acquisition maximises:
     keeps the value differentiable at the floor, where the optimum lies, so L-BFGS-B does not
     zigzag on a kink; it also keeps the optimum a few ``w`` inside the feasible side.
 
-Each acquisition says on which scale its value lives (:attr:`Acquisition.scale
-<bothrow.acquisition.base.Acquisition.scale>`): the greedy choice gives the mean ``p`` itself,
+Each acquisition says on which scale its value lives (:attr:`Policy.scale
+<bothrow.acquisition.base.Policy.scale>`): the greedy choice gives the mean ``p`` itself,
 UCB, LCB and Thompson sampling a latent value ``f`` (a bound or a posterior draw) whose
 probability is ``Phi(f)``, so ``throughput`` under UCB maximises the optimistic
 ``Phi(mu + kappa sigma) / T`` and ``fastest-above`` under Thompson sampling throws the fastest
@@ -39,9 +39,9 @@ from typing import Any
 
 import torch
 from botorch.acquisition import AcquisitionFunction
-from botorch.utils.transforms import t_batch_mode_transform
 from torch import Tensor
 
+from bothrow._batch import one_point_batches
 from bothrow.errors import InvalidInput
 from bothrow.models.base import normal_cdf
 
@@ -181,7 +181,7 @@ class ObjectiveValue(AcquisitionFunction):
         self.objective = objective
         self.cycle = cycle
 
-    @t_batch_mode_transform(expected_q=1)  # type: ignore[arg-type]
+    @one_point_batches
     def forward(self, X: Tensor) -> Tensor:
         """Evaluate the objective at each of the ``b`` points."""
         v = self.acqf(X)

@@ -31,7 +31,7 @@ from bothrow.errors import InvalidInput
 if TYPE_CHECKING:
     import numpy as np
 
-    from bothrow.acquisition.base import Acquisition
+    from bothrow.acquisition.base import Policy
     from bothrow.models.base import SuccessModel
     from bothrow.space import Space
 
@@ -88,8 +88,8 @@ class PresetParts:
     """What :meth:`Preset.build` makes: a controller's model, policies and options."""
 
     model: SuccessModel
-    policy: Acquisition
-    greedy: Acquisition
+    policy: Policy
+    greedy: Policy
     controller_options: dict[str, Any]
 
 
@@ -302,7 +302,7 @@ register_part(
 )
 
 
-def _searched(acquisition: Acquisition, search: Mapping[str, Any]) -> Acquisition:
+def _searched(acquisition: Policy, search: Mapping[str, Any]) -> Policy:
     if "maxiter" in search:
         acquisition.maxiter = int(search["maxiter"])
     return acquisition
@@ -312,8 +312,8 @@ def _restarts(search: Mapping[str, Any]) -> dict[str, Any]:
     return {k: search[k] for k in SEARCH_OPTIONS if k in search}
 
 
-def _policy(module: str, cls: str) -> Callable[..., Acquisition]:
-    def build(search: Mapping[str, Any], greedy: Any, **options: Any) -> Acquisition:
+def _policy(module: str, cls: str) -> Callable[..., Policy]:
+    def build(search: Mapping[str, Any], greedy: Any, **options: Any) -> Policy:
         from importlib import import_module
 
         kind = getattr(import_module(f"bothrow.acquisition.{module}"), cls)
@@ -323,16 +323,16 @@ def _policy(module: str, cls: str) -> Callable[..., Acquisition]:
 
 
 def _epsilon_greedy(
-    search: Mapping[str, Any], greedy: Acquisition | None, epsilon: float = 0.1
-) -> Acquisition:
-    from bothrow.acquisition.greedy import EpsilonGreedy
+    search: Mapping[str, Any], greedy: Policy | None, epsilon: float = 0.1
+) -> Policy:
+    from bothrow.acquisition.greedy import EpsilonGreedyPolicy
 
     if greedy is None:
         raise InvalidInput("epsilon-greedy explores around a greedy policy; it cannot be one")
-    return _searched(EpsilonGreedy(epsilon, greedy), search)
+    return _searched(EpsilonGreedyPolicy(epsilon, greedy), search)
 
 
-register_part(POLICIES, "greedy", Part(_policy("greedy", "Greedy"), (), "mean P(success)"))
+register_part(POLICIES, "greedy", Part(_policy("greedy", "GreedyPolicy"), (), "mean P(success)"))
 register_part(
     POLICIES,
     "epsilon-greedy",
@@ -341,26 +341,26 @@ register_part(
 register_part(
     POLICIES,
     "ucb",
-    Part(_policy("ucb", "UpperConfidenceBound"), ("kappa",), "latent upper confidence bound"),
+    Part(_policy("ucb", "UCBPolicy"), ("kappa",), "latent upper confidence bound"),
 )
 register_part(
     POLICIES,
     "lcb",
-    Part(_policy("ucb", "LowerConfidenceBound"), ("kappa",), "latent lower confidence bound"),
+    Part(_policy("ucb", "LCBPolicy"), ("kappa",), "latent lower confidence bound"),
 )
 register_part(
     POLICIES,
     "ts",
-    Part(_policy("thompson", "ThompsonSampling"), ("num_features",), "Thompson sampling"),
+    Part(_policy("thompson", "ThompsonPolicy"), ("num_features",), "Thompson sampling"),
 )
 
 
 def _thompson_or_greedy(
-    search: Mapping[str, Any], greedy: Acquisition | None, greedy_rate: float = 0.5
-) -> Acquisition:
-    from bothrow.acquisition.thompson import ThompsonOrGreedy, ThompsonSampling
+    search: Mapping[str, Any], greedy: Policy | None, greedy_rate: float = 0.5
+) -> Policy:
+    from bothrow.acquisition.thompson import ThompsonOrGreedy, ThompsonPolicy
 
-    policy = ThompsonOrGreedy(greedy_rate, ThompsonSampling(**_restarts(search)))
+    policy = ThompsonOrGreedy(greedy_rate, ThompsonPolicy(**_restarts(search)))
     return _searched(policy, search)
 
 
@@ -373,15 +373,13 @@ register_part(
         "Thompson sampling, the greedy throw with probability greedy_rate",
     ),
 )
-register_part(
-    POLICIES, "ei", Part(_policy("ei", "ExpectedImprovement"), (), "expected improvement")
-)
-register_part(POLICIES, "bald", Part(_policy("bald", "BALD"), (), "BALD information gain"))
+register_part(POLICIES, "ei", Part(_policy("ei", "EIPolicy"), (), "expected improvement"))
+register_part(POLICIES, "bald", Part(_policy("bald", "BALDPolicy"), (), "BALD information gain"))
 register_part(
     POLICIES,
     "ids",
     Part(
-        _policy("ids", "InformationDirected"),
+        _policy("ids", "IDSPolicy"),
         ("draws", "num_features"),
         "information-directed sampling: least squared regret per unit of information",
     ),

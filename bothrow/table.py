@@ -28,15 +28,18 @@ import logging
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
 
-from bothrow.acquisition.base import Acquisition
-from bothrow.acquisition.greedy import EpsilonGreedy
+from bothrow.acquisition.base import Policy
+from bothrow.acquisition.greedy import EpsilonGreedyPolicy
 from bothrow.errors import InvalidInput
 from bothrow.models.base import SuccessModel
+
+if TYPE_CHECKING:
+    from bothrow.controller import Controller
 
 __all__ = ["DecisionTable", "TableEntry", "build_table", "tabulated_acquisitions"]
 
@@ -112,7 +115,7 @@ class DecisionTable:
         self,
         model: SuccessModel,
         entries: dict[int, TableEntry],
-        acquisitions: dict[int, Acquisition],
+        acquisitions: dict[int, Policy],
         action_dim: int,
         tolerance: float,
         build_seconds: float,
@@ -126,7 +129,7 @@ class DecisionTable:
         first = next(iter(entries.values()))
         self.size = int(first.actions.shape[0])
 
-    def lookup(self, acquisition: Acquisition, context_u: Any) -> np.ndarray | None:
+    def lookup(self, acquisition: Policy, context_u: Any) -> np.ndarray | None:
         """The tabulated choice of ``acquisition`` at a unit context, or None if not covered."""
         entry = self.entries.get(id(acquisition))
         if entry is None:
@@ -134,26 +137,26 @@ class DecisionTable:
         return entry.lookup(float(np.asarray(context_u, dtype=np.float64).reshape(-1)[0]))
 
     def choose(
-        self, acquisition: Acquisition, context_u: Any, rng: np.random.Generator
+        self, acquisition: Policy, context_u: Any, rng: np.random.Generator
     ) -> np.ndarray | None:
         """The acquisition's choice at a unit context from the table (unit cube), or None.
 
         A tabulated acquisition is looked up; where its table does not cover the context, its
         choice is optimised directly, seeded with the actions of the two nodes around the
-        context. An :class:`~bothrow.acquisition.greedy.EpsilonGreedy` whose inner acquisition
+        context. An :class:`~bothrow.acquisition.greedy.EpsilonGreedyPolicy` whose inner acquisition
         is tabulated explores from ``rng`` as usual and otherwise takes the inner choice from the
         table, so the exploration rate is unchanged. None for an acquisition the table lacks.
         """
         if id(acquisition) in self.entries:
             return self._tabulated(acquisition, context_u, rng)
-        if isinstance(acquisition, EpsilonGreedy) and id(acquisition.inner) in self.entries:
+        if isinstance(acquisition, EpsilonGreedyPolicy) and id(acquisition.inner) in self.entries:
             if rng.random() < acquisition.epsilon:
                 return rng.random(self.action_dim)
             return self._tabulated(acquisition.inner, context_u, rng)
         return None
 
     def _tabulated(
-        self, acquisition: Acquisition, context_u: Any, rng: np.random.Generator
+        self, acquisition: Policy, context_u: Any, rng: np.random.Generator
     ) -> np.ndarray:
         u = np.asarray(context_u, dtype=np.float64).reshape(-1)
         entry = self.entries[id(acquisition)]
@@ -183,15 +186,15 @@ class DecisionTable:
         return f"DecisionTable({self.size} contexts; {parts})"
 
 
-def tabulated_acquisitions(controller: Any) -> list[Acquisition]:
+def tabulated_acquisitions(controller: Controller) -> list[Policy]:
     """The acquisitions a controller's table holds.
 
     Its greedy choice, and its deterministic acquisition (or the deterministic inner choice of an
     epsilon-greedy one).
     """
-    out: list[Acquisition] = [controller.greedy]
+    out: list[Policy] = [controller.greedy]
     acq = controller.acquisition
-    if isinstance(acq, EpsilonGreedy):
+    if isinstance(acq, EpsilonGreedyPolicy):
         acq = acq.inner
     if acq.deterministic and all(acq is not a for a in out):
         out.append(acq)
@@ -199,7 +202,7 @@ def tabulated_acquisitions(controller: Any) -> list[Acquisition]:
 
 
 def _values(
-    acquisition: Acquisition,
+    acquisition: Policy,
     model: SuccessModel,
     contexts: torch.Tensor,
     actions: Sequence[torch.Tensor],
@@ -212,7 +215,7 @@ def _values(
 
 
 def _tabulate(
-    acq: Acquisition,
+    acq: Policy,
     model: SuccessModel,
     action_dim: int,
     rng: np.random.Generator,
@@ -264,7 +267,7 @@ def _tabulate(
 
 def build_table(
     model: SuccessModel,
-    acquisitions: Sequence[Acquisition],
+    acquisitions: Sequence[Policy],
     context_dim: int,
     action_dim: int,
     rng: np.random.Generator,
@@ -304,7 +307,7 @@ def build_table(
         return None
     start = time.perf_counter()
     entries: dict[int, TableEntry] = {}
-    keep: dict[int, Acquisition] = {}
+    keep: dict[int, Policy] = {}
     for acq in acquisitions:
         if not acq.deterministic:
             raise InvalidInput(f"acquisition {acq!r} is not deterministic: it cannot be tabulated")

@@ -20,13 +20,13 @@ import math
 import numpy as np
 import torch
 from botorch.acquisition import AcquisitionFunction
-from botorch.utils.transforms import t_batch_mode_transform
 from torch import Tensor
 
-from bothrow.acquisition.base import Acquisition
-from bothrow.models.base import SuccessModel
+from bothrow._batch import one_point_batches
+from bothrow.acquisition.base import Policy
+from bothrow.models.base import SuccessModel, latent_moments
 
-__all__ = ["BALD", "ProbitBALD", "bald_information"]
+__all__ = ["BALDPolicy", "ProbitBALD", "bald_information"]
 
 _C = math.sqrt(math.pi * math.log(2.0) / 2.0)
 
@@ -58,16 +58,16 @@ class ProbitBALD(AcquisitionFunction):
     """
 
     def __init__(self, model: SuccessModel) -> None:
-        super().__init__(model=model)  # type: ignore[arg-type]
+        super().__init__(model=model)
 
-    @t_batch_mode_transform(expected_q=1)  # type: ignore[arg-type]
+    @one_point_batches
     def forward(self, X: Tensor) -> Tensor:
         """Evaluate the information at each of the ``b`` points."""
-        mean, std = self.model.latent(X.squeeze(-2))  # type: ignore[operator]
+        mean, std = latent_moments(self.model, X)
         return bald_information(mean, std)
 
 
-class BALD(Acquisition):
+class BALDPolicy(Policy):
     """Throw where the outcome is most informative about the success map (pure exploration).
 
     Args:
@@ -86,3 +86,8 @@ class BALD(Acquisition):
     ) -> AcquisitionFunction:
         """:class:`ProbitBALD` of ``model``."""
         return ProbitBALD(model)
+
+
+#: :class:`BALDPolicy` under its earlier name, importable for code written against it (the
+#: policy; botorch's acquisition functions have names of their own).
+BALD = BALDPolicy

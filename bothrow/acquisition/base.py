@@ -1,6 +1,6 @@
 """The pieces every acquisition shares: the acquisition-function base and the optimiser.
 
-An :class:`Acquisition` turns a fitted model and one context into an action. The deterministic
+A :class:`Policy` turns a fitted model and one context into an action. The deterministic
 ones build a botorch :class:`~botorch.acquisition.AcquisitionFunction` over the joint input and
 maximise it over the action columns with the context columns held fixed
 (:func:`optimize_actions`: batched L-BFGS-B over the action coordinates only).
@@ -18,10 +18,10 @@ import torch
 from botorch.acquisition import AcquisitionFunction
 from botorch.exceptions import OptimizationWarning
 from botorch.generation.gen import gen_candidates_scipy
-from botorch.utils.transforms import t_batch_mode_transform
 from scipy.stats import qmc
 from torch import Tensor
 
+from bothrow._batch import one_point_batches
 from bothrow.models.base import SuccessModel
 from bothrow.objectives import Objective, Success
 
@@ -29,7 +29,7 @@ __all__ = [
     "NEIGHBOURS",
     "SEEDING_ROUNDS",
     "START_SEPARATION",
-    "Acquisition",
+    "Policy",
     "ProbabilityOfSuccess",
     "optimize_action",
     "optimize_actions",
@@ -51,17 +51,23 @@ _PENALTY = 1e6
 class ProbabilityOfSuccess(AcquisitionFunction):
     """The model's mean success probability at ``X`` (``b x 1 x d``), shape ``b``.
 
+    The latent posterior's mean mapped through the model's likelihood
+    (:meth:`~bothrow.models.SuccessModel.probability`: the probit averaged over the marginal for
+    the GP classifiers, the logistic of the logit for the MLP).
+
     Args:
         model: A fitted :class:`~bothrow.models.SuccessModel`.
     """
 
-    def __init__(self, model: SuccessModel) -> None:
-        super().__init__(model=model)  # type: ignore[arg-type]
+    model: SuccessModel
 
-    @t_batch_mode_transform(expected_q=1)  # type: ignore[arg-type]
+    def __init__(self, model: SuccessModel) -> None:
+        super().__init__(model=model)
+
+    @one_point_batches
     def forward(self, X: Tensor) -> Tensor:
         """Evaluate ``P(success)`` at each of the ``b`` points."""
-        return self.model.probability(X.squeeze(-2))  # type: ignore[operator]
+        return self.model.probability(X.squeeze(-2))
 
 
 def optimize_actions(
@@ -311,7 +317,7 @@ def optimize_action(
     )[0]
 
 
-class Acquisition(ABC):
+class Policy(ABC):
     """How an action is chosen for given contexts, from a fitted model.
 
     Every acquisition is called the same way: :meth:`function` ``(model, contexts, rng)`` is
@@ -420,3 +426,8 @@ class Acquisition(ABC):
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}()"
+
+
+#: :class:`Policy` under its earlier name, importable for code written against it (the
+#: policy; botorch's acquisition functions have names of their own).
+Acquisition = Policy

@@ -26,17 +26,17 @@ from typing import Any
 import numpy as np
 import torch
 from botorch.acquisition import AcquisitionFunction
-from botorch.utils.transforms import t_batch_mode_transform
 from torch import Tensor
 
-from bothrow.acquisition.base import Acquisition, ProbabilityOfSuccess, optimize_actions
+from bothrow._batch import one_point_batches
+from bothrow.acquisition.base import Policy, ProbabilityOfSuccess, optimize_actions
 from bothrow.errors import InvalidInput
-from bothrow.models.base import SuccessModel, normal_cdf
+from bothrow.models.base import SuccessModel, latent_moments, normal_cdf
 from bothrow.objectives import FastestAbove, Success, Throughput
 
 __all__ = [
     "ConstrainedTimeEI",
-    "ExpectedImprovement",
+    "EIPolicy",
     "ProbabilityEI",
     "ThroughputEI",
     "expected_probability_improvement",
@@ -77,7 +77,7 @@ class ProbabilityEI(AcquisitionFunction):
     """
 
     def __init__(self, model: SuccessModel, contexts: Tensor, incumbents: Tensor) -> None:
-        super().__init__(model=model)  # type: ignore[arg-type]
+        super().__init__(model=model)
         self.contexts = contexts.to(torch.float64).reshape(incumbents.shape[0], -1)
         self.incumbents = incumbents.to(torch.float64).reshape(-1)
 
@@ -85,12 +85,12 @@ class ProbabilityEI(AcquisitionFunction):
         """The incumbent of each point's context, for joint points ``b x d``: shape ``b``."""
         return _incumbent_of(flat, self.contexts, self.incumbents)
 
-    @t_batch_mode_transform(expected_q=1)  # type: ignore[arg-type]
+    @one_point_batches
     def forward(self, X: Tensor) -> Tensor:
         """Evaluate EI at each of the ``b`` points."""
         flat = X.squeeze(-2)
         best = _incumbent_of(flat, self.contexts, self.incumbents)
-        mean, std = self.model.latent(flat)  # type: ignore[operator]
+        mean, std = latent_moments(self.model, X)
         return expected_probability_improvement(mean, std, best)
 
 
@@ -113,12 +113,12 @@ class ThroughputEI(ProbabilityEI):
         super().__init__(model, contexts, incumbents)
         self.cycle = cycle
 
-    @t_batch_mode_transform(expected_q=1)  # type: ignore[arg-type]
+    @one_point_batches
     def forward(self, X: Tensor) -> Tensor:
         """Evaluate EI at each of the ``b`` points."""
         flat = X.squeeze(-2)
         best = _incumbent_of(flat, self.contexts, self.incumbents)
-        mean, std = self.model.latent(flat)  # type: ignore[operator]
+        mean, std = latent_moments(self.model, X)
         T = self.cycle.mean_time(flat)
         return expected_probability_improvement(mean, std, best * T) / T
 
@@ -147,12 +147,12 @@ class ConstrainedTimeEI(ProbabilityEI):
         self.cycle = cycle
         self.latent_floor = float(latent_floor)
 
-    @t_batch_mode_transform(expected_q=1)  # type: ignore[arg-type]
+    @one_point_batches
     def forward(self, X: Tensor) -> Tensor:
         """Evaluate the constrained EI at each of the ``b`` points."""
         flat = X.squeeze(-2)
         best = _incumbent_of(flat, self.contexts, self.incumbents)
-        mean, std = self.model.latent(flat)  # type: ignore[operator]
+        mean, std = latent_moments(self.model, X)
         feasible = normal_cdf((mean - self.latent_floor) / std.clamp_min(1e-6))
         log_t, sd = self.cycle.log_time(flat)
         z = (-log_t - best) / sd
@@ -161,7 +161,7 @@ class ConstrainedTimeEI(ProbabilityEI):
         return torch.where(torch.isfinite(best), ei, torch.ones_like(ei)) * feasible
 
 
-class ExpectedImprovement(Acquisition):
+class EIPolicy(Policy):
     """Choose the action with the largest expected gain over the context's incumbent.
 
     :meth:`function` computes the incumbents of the contexts it is given (one batched greedy
@@ -233,3 +233,8 @@ class ExpectedImprovement(Acquisition):
                 return ConstrainedTimeEI(model, cycle, contexts, inc, objective.latent_floor)
             inc = greedy(X.unsqueeze(-2))
         return ThroughputEI(model, cycle, contexts, inc)
+
+
+#: :class:`EIPolicy` under its earlier name, importable for code written against it (the
+#: policy; botorch's acquisition functions have names of their own).
+ExpectedImprovement = EIPolicy

@@ -7,15 +7,15 @@ import torch
 from botorch.acquisition import AcquisitionFunction
 from torch import Tensor
 
-from bothrow.acquisition.base import Acquisition, ProbabilityOfSuccess
+from bothrow.acquisition.base import Policy, ProbabilityOfSuccess
 from bothrow.errors import InvalidInput
 from bothrow.models.base import SuccessModel
 from bothrow.objectives import Objective
 
-__all__ = ["EpsilonGreedy", "Greedy"]
+__all__ = ["EpsilonGreedyPolicy", "GreedyPolicy"]
 
 
-class Greedy(Acquisition):
+class GreedyPolicy(Policy):
     """Maximise the mean success probability (the paper's Eq. 2).
 
     Args:
@@ -36,7 +36,7 @@ class Greedy(Acquisition):
         return ProbabilityOfSuccess(model)
 
 
-class EpsilonGreedy(Acquisition):
+class EpsilonGreedyPolicy(Policy):
     """With probability ``epsilon`` a uniform random action, else the inner acquisition's choice.
 
     Args:
@@ -47,11 +47,11 @@ class EpsilonGreedy(Acquisition):
     name = "epsilon-greedy"
     deterministic = False
 
-    def __init__(self, epsilon: float = 0.1, inner: Acquisition | None = None) -> None:
+    def __init__(self, epsilon: float = 0.1, inner: Policy | None = None) -> None:
         if not 0.0 <= float(epsilon) <= 1.0:
             raise InvalidInput(f"epsilon={epsilon!r} is outside [0, 1]")
         self.epsilon = float(epsilon)
-        self.inner = inner or Greedy()
+        self.inner = inner or GreedyPolicy()
         super().__init__(self.inner.num_restarts, self.inner.raw_samples)
 
     @property
@@ -110,4 +110,12 @@ class EpsilonGreedy(Acquisition):
         return out
 
     def __repr__(self) -> str:
-        return f"EpsilonGreedy(epsilon={self.epsilon})"
+        return f"EpsilonGreedyPolicy(epsilon={self.epsilon})"
+
+
+#: :class:`GreedyPolicy` under its earlier name, importable for code written against it (the
+#: policy; botorch's acquisition functions have names of their own).
+Greedy = GreedyPolicy
+#: :class:`EpsilonGreedyPolicy` under its earlier name, importable for code written against it (the
+#: policy; botorch's acquisition functions have names of their own).
+EpsilonGreedy = EpsilonGreedyPolicy

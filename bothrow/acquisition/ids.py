@@ -28,15 +28,15 @@ from collections.abc import Callable
 import numpy as np
 import torch
 from botorch.acquisition import AcquisitionFunction
-from botorch.utils.transforms import t_batch_mode_transform
 from torch import Tensor
 
-from bothrow.acquisition.base import Acquisition, optimize_actions
+from bothrow._batch import one_point_batches
+from bothrow.acquisition.base import Policy, optimize_actions
 from bothrow.errors import InvalidInput
 from bothrow.models.base import SuccessModel, normal_cdf
 from bothrow.objectives import Objective, Success
 
-__all__ = ["InformationDirected", "InformationRatio"]
+__all__ = ["IDSPolicy", "InformationRatio"]
 
 #: Floor of the regret and the information terms (their ratio stays finite).
 _TINY = 1e-12
@@ -50,11 +50,11 @@ class DrawIndexed(AcquisitionFunction):
     """
 
     def __init__(self, model: SuccessModel, paths: Callable[..., Tensor], d_s: int) -> None:
-        super().__init__(model=model)  # type: ignore[arg-type]
+        super().__init__(model=model)
         self.paths = paths
         self.d_s = d_s
 
-    @t_batch_mode_transform(expected_q=1)  # type: ignore[arg-type]
+    @one_point_batches
     def forward(self, X: Tensor) -> Tensor:
         """The tagged draw's latent at each of the ``b`` points."""
         X = X.squeeze(-2)
@@ -82,13 +82,13 @@ class InformationRatio(AcquisitionFunction):
         best: Tensor,
         optima: Tensor,
     ) -> None:
-        super().__init__(model=model)  # type: ignore[arg-type]
+        super().__init__(model=model)
         self.paths = paths
         self.contexts = contexts
         self.best = best
         self.optima = optima
 
-    @t_batch_mode_transform(expected_q=1)  # type: ignore[arg-type]
+    @one_point_batches
     def forward(self, X: Tensor) -> Tensor:
         """Evaluate the negative log information ratio at each of the ``b`` points."""
         X = X.squeeze(-2)
@@ -104,7 +104,7 @@ class InformationRatio(AcquisitionFunction):
         return -regret / torch.sqrt(info + _TINY)
 
 
-class InformationDirected(Acquisition):
+class IDSPolicy(Policy):
     """Throw the action of least squared expected regret per unit of information.
 
     Needs a model that draws whole posterior functions (``sample_paths``: the GP classifier and
@@ -158,7 +158,7 @@ class InformationDirected(Acquisition):
             )
         contexts = contexts.to(torch.float64).reshape(-1, contexts.shape[-1])
         m, d_s = contexts.shape
-        d_a = int(model.dim) - d_s  # type: ignore[attr-defined]
+        d_a = int(model.dim) - d_s
         k = self.draws
         gen = torch.Generator().manual_seed(int(rng.integers(2**63 - 1)))
         paths = sample_paths(gen, k, self.num_features)
@@ -222,4 +222,8 @@ class InformationDirected(Acquisition):
         )
 
     def __repr__(self) -> str:
-        return f"InformationDirected(draws={self.draws})"
+        return f"IDSPolicy(draws={self.draws})"
+
+
+#: :class:`IDSPolicy` under its earlier name, importable for code written against it.
+InformationDirected = IDSPolicy

@@ -5,15 +5,15 @@ from __future__ import annotations
 import numpy as np
 import torch
 from botorch.acquisition import AcquisitionFunction
-from botorch.utils.transforms import t_batch_mode_transform
 from torch import Tensor
 
-from bothrow.acquisition.base import Acquisition
+from bothrow._batch import one_point_batches
+from bothrow.acquisition.base import Policy
 from bothrow.errors import InvalidInput
 from bothrow.models.base import SuccessModel
 from bothrow.objectives import Objective
 
-__all__ = ["PathSample", "ThompsonOrGreedy", "ThompsonSampling"]
+__all__ = ["PathSample", "ThompsonOrGreedy", "ThompsonPolicy"]
 
 
 class PathSample(AcquisitionFunction):
@@ -33,7 +33,7 @@ class PathSample(AcquisitionFunction):
     def __init__(
         self, model: SuccessModel, generator: torch.Generator, num_features: int = 512
     ) -> None:
-        super().__init__(model=model)  # type: ignore[arg-type]
+        super().__init__(model=model)
         sample_path = getattr(model, "sample_path", None)
         if sample_path is not None:
             self.path = sample_path(generator, num_features=num_features)
@@ -45,13 +45,13 @@ class PathSample(AcquisitionFunction):
                 paths = draw_matheron_paths(model, sample_shape=torch.Size([1]))
             self.path = lambda X: paths(X).reshape(X.shape[:-1])
 
-    @t_batch_mode_transform(expected_q=1)  # type: ignore[arg-type]
+    @one_point_batches
     def forward(self, X: Tensor) -> Tensor:
         """Evaluate the sampled function at each of the ``b`` points."""
         return self.path(X.squeeze(-2))
 
 
-class ThompsonSampling(Acquisition):
+class ThompsonPolicy(Policy):
     """Throw the action that is best under one fresh posterior draw (Thompson 1933).
 
     The probit is monotone, so the argmax of the sampled latent is the argmax of the sampled
@@ -81,7 +81,7 @@ class ThompsonSampling(Acquisition):
         return PathSample(model, gen, self.num_features)
 
 
-class ThompsonOrGreedy(Acquisition):
+class ThompsonOrGreedy(Policy):
     """Thompson sampling, with a fraction of the throws the greedy throw instead.
 
     Thompson sampling throws what one plausible world says is best; the greedy throw is what
@@ -102,17 +102,17 @@ class ThompsonOrGreedy(Acquisition):
     def __init__(
         self,
         greedy_rate: float = 0.5,
-        thompson: ThompsonSampling | None = None,
-        greedy: Acquisition | None = None,
+        thompson: ThompsonPolicy | None = None,
+        greedy: Policy | None = None,
     ) -> None:
-        from bothrow.acquisition.greedy import Greedy
+        from bothrow.acquisition.greedy import GreedyPolicy
 
         rate = float(greedy_rate)
         if not 0.0 <= rate <= 1.0:
             raise InvalidInput(f"greedy_rate={greedy_rate!r} is outside [0, 1]")
         self.greedy_rate = rate
-        self.thompson = thompson or ThompsonSampling()
-        self.greedy = greedy or Greedy(self.thompson.num_restarts, self.thompson.raw_samples)
+        self.thompson = thompson or ThompsonPolicy()
+        self.greedy = greedy or GreedyPolicy(self.thompson.num_restarts, self.thompson.raw_samples)
         super().__init__(self.thompson.num_restarts, self.thompson.raw_samples)
 
     @property
@@ -157,3 +157,8 @@ class ThompsonOrGreedy(Acquisition):
 
     def __repr__(self) -> str:
         return f"ThompsonOrGreedy(greedy_rate={self.greedy_rate})"
+
+
+#: :class:`ThompsonPolicy` under its earlier name, importable for code written against it (the
+#: policy; botorch's acquisition functions have names of their own).
+ThompsonSampling = ThompsonPolicy

@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 from botorch.acquisition import AcquisitionFunction
-from botorch.utils.transforms import t_batch_mode_transform
 from torch import Tensor
 
-from bothrow.acquisition.base import Acquisition
+from bothrow._batch import one_point_batches
+from bothrow.acquisition.base import Policy
 from bothrow.errors import InvalidInput
-from bothrow.models.base import SuccessModel
+from bothrow.models.base import SuccessModel, latent_moments
 
-__all__ = ["LatentUCB", "LowerConfidenceBound", "UpperConfidenceBound"]
+__all__ = ["LatentUCB", "LCBPolicy", "UCBPolicy"]
 
 
 class LatentUCB(AcquisitionFunction):
@@ -26,17 +26,17 @@ class LatentUCB(AcquisitionFunction):
     """
 
     def __init__(self, model: SuccessModel, kappa: float) -> None:
-        super().__init__(model=model)  # type: ignore[arg-type]
+        super().__init__(model=model)
         self.kappa = float(kappa)
 
-    @t_batch_mode_transform(expected_q=1)  # type: ignore[arg-type]
+    @one_point_batches
     def forward(self, X: Tensor) -> Tensor:
         """Evaluate the bound at each of the ``b`` points (queried flat: ``b x d``)."""
-        mean, std = self.model.latent(X.squeeze(-2))  # type: ignore[operator]
+        mean, std = latent_moments(self.model, X)
         return mean + self.kappa * std
 
 
-class UpperConfidenceBound(Acquisition):
+class UCBPolicy(Policy):
     """Choose the action maximising the latent UCB at the context.
 
     Args:
@@ -61,10 +61,10 @@ class UpperConfidenceBound(Acquisition):
         return LatentUCB(model, self.kappa)
 
     def __repr__(self) -> str:
-        return f"UpperConfidenceBound(kappa={self.kappa})"
+        return f"UCBPolicy(kappa={self.kappa})"
 
 
-class LowerConfidenceBound(UpperConfidenceBound):
+class LCBPolicy(UCBPolicy):
     """Choose the action maximising the latent *lower* bound ``mu - kappa * sigma``.
 
     A cautious greedy policy: among throws the model rates alike, the one it is surest of,
@@ -87,4 +87,12 @@ class LowerConfidenceBound(UpperConfidenceBound):
         return LatentUCB(model, -self.kappa)
 
     def __repr__(self) -> str:
-        return f"LowerConfidenceBound(kappa={self.kappa})"
+        return f"LCBPolicy(kappa={self.kappa})"
+
+
+#: :class:`UCBPolicy` under its earlier name, importable for code written against it (the
+#: policy; botorch's acquisition functions have names of their own).
+UpperConfidenceBound = UCBPolicy
+#: :class:`LCBPolicy` under its earlier name, importable for code written against it (the
+#: policy; botorch's acquisition functions have names of their own).
+LowerConfidenceBound = LCBPolicy

@@ -38,10 +38,12 @@ from typing import Any
 import gpytorch
 import numpy as np
 import torch
+from botorch.acquisition.objective import PosteriorTransform
 from botorch.exceptions.warnings import OptimizationWarning
 from botorch.models.approximate_gp import ApproximateGPyTorchModel
 from botorch.optim.closures import ForwardBackwardClosure
 from botorch.optim.fit import fit_gpytorch_mll_scipy
+from botorch.posteriors import GPyTorchPosterior
 from gpytorch.distributions import MultivariateNormal
 from gpytorch.kernels import MaternKernel, RBFKernel, ScaleKernel
 from gpytorch.likelihoods import BernoulliLikelihood
@@ -50,10 +52,19 @@ from gpytorch.mlls import VariationalELBO
 from gpytorch.models import ApproximateGP
 from gpytorch.priors import GammaPrior, NormalPrior
 from gpytorch.variational import CholeskyVariationalDistribution, VariationalStrategy
+from linear_operator import to_linear_operator
 from torch import Tensor
 
 from bothrow.errors import InvalidInput
-from bothrow.models.base import SuccessModel, as_tensor, normal_cdf, probit_probability
+from bothrow.models.base import (
+    MIN_VARIANCE,
+    NormalMarginals,
+    SuccessModel,
+    _latent_only,
+    as_tensor,
+    normal_cdf,
+    probit_probability,
+)
 
 __all__ = ["GPClassifier", "GPPriors", "TransferGP", "farthest_point_subset"]
 
@@ -238,15 +249,19 @@ class GPClassifier(ApproximateGPyTorchModel, SuccessModel):
             return Z_old.clone(), self._n_at_selection
         return X[farthest_point_subset(X, self.max_inducing)].clone(), n
 
-    def fitted(self, X: Tensor, y: Tensor, seed: int = 0) -> GPClassifier:
+    def fitted(
+        self, X: Tensor, y: Tensor, seed: int = 0, side: Tensor | None = None
+    ) -> GPClassifier:
         """Return a classifier fitted to ``X`` (``n x d``) and 0/1 ``y``, warm-started from self.
+
+        A miss is a failure whatever its ``side`` (unused).
 
         Raises:
             InvalidInput: For wrong shapes or labels other than 0 and 1.
             FloatingPointError: If the fit ends with a non-finite ELBO or parameters.
         """
         X, y = self._check_data(X, y)
-        del seed  # the fit is deterministic given the data and the warm start
+        del seed, side  # the fit is deterministic given the data and the warm start
 
         def make(gp: _LatentGP) -> GPClassifier:
             return GPClassifier(
@@ -371,6 +386,16 @@ class GPClassifier(ApproximateGPyTorchModel, SuccessModel):
         differentiable in ``X``; it equals the gpytorch posterior that :meth:`posterior` returns.
         """
         X = as_tensor(X)
+        mean, var, _ = self._moments(X)
+        return mean, var.clamp_min(MIN_VARIANCE).sqrt()
+
+    def _moments(self, X: Tensor, joint: bool = False) -> tuple[Tensor, Tensor, Tensor | None]:
+        """Latent mean and variance at ``X`` (``batch x d``), and the ``q x q`` covariance.
+
+        The covariance over the last batch dimension (``X`` read as ``batch x q x d``) is
+        computed when ``joint``; the variance is its diagonal, computed on its own so that a
+        query of marginals costs no ``q x q`` product.
+        """
         shape = X.shape[:-1]
         flat = X.reshape(-1, X.shape[-1])
         c = self._cache
@@ -381,8 +406,54 @@ class GPClassifier(ApproximateGPyTorchModel, SuccessModel):
         if offset is not None:
             mean = mean + offset
         var = c["outputscale"] + ((K @ c["B"]) * K).sum(-1)
-        std = var.clamp_min(1e-12).sqrt()
-        return mean.reshape(shape), std.reshape(shape)
+        covar = None
+        if joint:
+            Kq = K.reshape(*shape, -1)  # batch x q x M
+            Xq = flat.reshape(*shape, -1)
+            prior = kern(Xq, Xq, c["lengthscale"], c["outputscale"])  # batch x q x q
+            covar = prior + Kq @ c["B"] @ Kq.mT
+        return mean.reshape(shape), var.reshape(shape), covar
+
+    # botorch's GPyTorchModel and ApproximateGPyTorchModel order the arguments differently; this
+    # follows the latter, the class this one derives from.
+    def posterior(  # type: ignore[override]
+        self,
+        X: Tensor,
+        output_indices: list[int] | None = None,
+        observation_noise: bool | Tensor = False,
+        posterior_transform: PosteriorTransform | None = None,
+        **kwargs: Any,
+    ) -> NormalMarginals | GPyTorchPosterior:
+        """The posterior of the latent ``f`` at ``X`` (``batch x q x d``).
+
+        Computed from the cached factors (as :meth:`latent`), the prior mean included (a
+        physics-informed or transfer model's), so it is what every acquisition function reads:
+        at ``q = 1`` the marginals (:class:`~bothrow.models.base.NormalMarginals`), exactly
+        :meth:`latent`'s; for ``q > 1`` a ``GPyTorchPosterior`` of the joint posterior of the
+        ``q`` points (covariance ``k_XX + K_XZ B K_ZX``). It
+        equals gpytorch's variational posterior (``ApproximateGPyTorchModel.posterior``) of the
+        same GP, plus the prior mean.
+
+        Raises:
+            NotImplementedError: For ``output_indices`` or ``observation_noise`` (one latent
+                output, Bernoulli outcomes).
+        """
+        _latent_only(self, output_indices, observation_noise)
+        X = as_tensor(X)
+        if X.ndim < 2:
+            raise InvalidInput(f"posterior needs X of shape (batch, q, d), got {tuple(X.shape)}")
+        mean, var, covar = self._moments(X, joint=X.shape[-2] > 1)
+        posterior: NormalMarginals | GPyTorchPosterior
+        if covar is None:
+            posterior = NormalMarginals(mean, var)
+        else:
+            posterior = GPyTorchPosterior(MultivariateNormal(mean, to_linear_operator(covar)))
+        if posterior_transform is None:
+            return posterior
+        out = posterior_transform(posterior)
+        if not isinstance(out, (NormalMarginals, GPyTorchPosterior)):
+            raise NotImplementedError(f"{posterior_transform!r} gives a {type(out).__name__}")
+        return out
 
     def probability(self, X: Tensor) -> Tensor:
         """``Phi(mu / sqrt(1 + sigma^2))`` at ``X`` (``batch x d``), differentiable."""
@@ -534,10 +605,10 @@ class TransferGP(GPClassifier):
         """The base model's posterior mean of the latent at ``X`` (``batch x d``)."""
         return self.base.latent(X)[0]
 
-    def fitted(self, X: Tensor, y: Tensor, seed: int = 0) -> TransferGP:
+    def fitted(self, X: Tensor, y: Tensor, seed: int = 0, side: Tensor | None = None) -> TransferGP:
         """Fit the residual to ``X``, ``y`` (see :meth:`GPClassifier.fitted`); the base stays."""
         X, y = self._check_data(X, y)
-        del seed
+        del seed, side
 
         def make(gp: _LatentGP) -> GPClassifier:
             return TransferGP(self.dim, self.base, **self.options(), _gp=gp)

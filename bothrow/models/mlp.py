@@ -108,8 +108,12 @@ class MLPModel(DeterministicModel, SuccessModel):
                     - bound
                 )
 
-    def fitted(self, X: Tensor, y: Tensor, seed: int = 0) -> MLPModel:
-        """Train a fresh network on ``X`` (``n x d``) and ``y`` (``n``); ``self`` is unchanged."""
+    def fitted(self, X: Tensor, y: Tensor, seed: int = 0, side: Tensor | None = None) -> MLPModel:
+        """Train a fresh network on ``X`` (``n x d``) and ``y`` (``n``); ``self`` is unchanged.
+
+        A miss is a failure whatever its ``side`` (unused).
+        """
+        del side
         with torch.enable_grad():
             return self._train(X, y, seed)
 

@@ -24,7 +24,7 @@ import pytest
 import torch
 
 from bothrow import Controller, maps
-from bothrow.acquisition.base import Acquisition
+from bothrow.acquisition.base import Policy
 from bothrow.errors import FitWarning, InvalidInput
 from bothrow.models.base import SuccessModel
 from bothrow.presets import PRESETS, parse_spec
@@ -75,7 +75,7 @@ class ControllerContract:
         ctrl = self.create_controller(spec)
         assert ctrl.name == parse_spec(spec)[0]
         assert isinstance(ctrl.model, SuccessModel)
-        assert isinstance(ctrl.acquisition, Acquisition) and isinstance(ctrl.greedy, Acquisition)
+        assert isinstance(ctrl.acquisition, Policy) and isinstance(ctrl.greedy, Policy)
         assert ctrl.greedy.deterministic, "best() must not depend on chance beyond its starts"
         box = ctrl.space.action
         assert box.contains(ctrl.act(0.0)) and box.contains(ctrl.best(0.1))

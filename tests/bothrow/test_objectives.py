@@ -141,11 +141,11 @@ def test_without_cycle_times_an_objective_acts_as_success():
 
 
 def test_composite_acquisitions_pass_the_objective_to_their_parts():
-    from bothrow.acquisition import EpsilonGreedy
+    from bothrow.acquisition import EpsilonGreedyPolicy
     from bothrow.acquisition.thompson import ThompsonOrGreedy
 
     obj = Throughput()
-    eps, tog = EpsilonGreedy(0.1), ThompsonOrGreedy(0.5)
+    eps, tog = EpsilonGreedyPolicy(0.1), ThompsonOrGreedy(0.5)
     for acq in (eps, tog):
         acq.set_objective(obj)
     assert eps.inner.objective is obj and eps.scale == eps.inner.scale == "probability"

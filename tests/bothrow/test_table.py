@@ -13,7 +13,7 @@ import pytest
 import torch
 from botorch.generation.gen import gen_candidates_scipy
 
-from bothrow.acquisition import EpsilonGreedy, ProbabilityOfSuccess
+from bothrow.acquisition import EpsilonGreedyPolicy, ProbabilityOfSuccess
 from bothrow.controller import Controller
 from bothrow.presets import PRESETS
 from bothrow.table import build_table, tabulated_acquisitions
@@ -130,7 +130,9 @@ def test_decision_table_builds_and_decides_like_direct_optimisation(preset):
     # The exploratory choice from the table is worth, by the acquisition's own measure, what a
     # direct optimisation at the same contexts finds (within the table's tolerance).
     acq = (
-        ctrl.acquisition.inner if isinstance(ctrl.acquisition, EpsilonGreedy) else ctrl.acquisition
+        ctrl.acquisition.inner
+        if isinstance(ctrl.acquisition, EpsilonGreedyPolicy)
+        else ctrl.acquisition
     )
     if id(acq) in table.entries:
         S = CONTEXTS[::8]

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import pytest
 import torch
-from torch import Tensor, nn
+from torch import Tensor
 
-from bothrow.models.base import SuccessModel
+from bothrow.models.base import NormalMarginals, SuccessModel
 
 
-class FixedPosterior(nn.Module, SuccessModel):
+class FixedPosterior(SuccessModel):
     """Latent ``N(mu(x), sd(x)^2)`` on the joint cube ``(s, a)``, ``d_s = 1``, ``d_a = 1``.
 
     ``mu = 2 - 20 (a - 0.3 - 0.4 s)^2``: the best action at context ``s`` is ``0.3 + 0.4 s``.
@@ -30,6 +30,11 @@ class FixedPosterior(nn.Module, SuccessModel):
     def latent(self, X: Tensor) -> tuple[Tensor, Tensor]:
         s, a = X[..., 0], X[..., 1]
         return 2.0 - 20.0 * (a - 0.3 - 0.4 * s) ** 2, 0.2 + a
+
+    def posterior(self, X: Tensor, *args, **kwargs) -> NormalMarginals:
+        # botorch's MockModel in spirit: the posterior is the fixed marginals.
+        mu, sd = self.latent(X)
+        return NormalMarginals(mu, sd * sd)
 
     def probability(self, X: Tensor) -> Tensor:
         mu, sd = self.latent(X)

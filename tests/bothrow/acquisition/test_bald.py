@@ -7,7 +7,7 @@ import pytest
 import torch
 from scipy import integrate, stats
 
-from bothrow.acquisition import BALD, ProbitBALD, bald_information
+from bothrow.acquisition import BALDPolicy, ProbitBALD, bald_information
 
 
 def _h(p: float) -> float:
@@ -46,7 +46,7 @@ def test_bald_prefers_uncertain_boundary_points(fixed_model):
 
 
 def test_bald_choice_maximises_the_information(fixed_model, grid):
-    chosen = BALD().choose(fixed_model, grid[2, 0, :1], 1, np.random.default_rng(0))
+    chosen = BALDPolicy().choose(fixed_model, grid[2, 0, :1], 1, np.random.default_rng(0))
     mu, sd = fixed_model.latent(grid[2])
     best = grid[2, bald_information(mu, sd).argmax(), 1]
     assert float(chosen) == pytest.approx(float(best), abs=6e-3)

@@ -7,7 +7,7 @@ import pytest
 import torch
 from scipy import integrate, stats
 
-from bothrow.acquisition import ExpectedImprovement, ProbabilityEI, expected_probability_improvement
+from bothrow.acquisition import EIPolicy, ProbabilityEI, expected_probability_improvement
 
 
 def _hand_ei(mu: float, sd: float, best: float) -> float:
@@ -32,7 +32,7 @@ def test_ei_matches_numerical_integration(mu, sd, best):
 
 def test_incumbent_is_the_best_mean_probability_at_each_context(fixed_model, grid):
     contexts = grid[:, 0, :1]
-    inc = ExpectedImprovement().incumbents(fixed_model, contexts, 1, np.random.default_rng(0))
+    inc = EIPolicy().incumbents(fixed_model, contexts, 1, np.random.default_rng(0))
     best_on_grid = fixed_model.probability(grid).max(dim=1).values
     assert inc.tolist() == pytest.approx(best_on_grid.tolist(), abs=1e-4)
 
@@ -49,7 +49,7 @@ def test_each_point_uses_its_own_context_incumbent(fixed_model):
 
 
 def test_ei_choice_in_bounds_and_better_than_greedy_on_uncertainty(fixed_model, grid):
-    acq = ExpectedImprovement()
+    acq = EIPolicy()
     contexts = grid[:, 0, :1]
     chosen = acq.choose_many(fixed_model, contexts, 1, np.random.default_rng(0))
     assert bool(((chosen >= 0) & (chosen <= 1)).all())

@@ -2,8 +2,13 @@ import numpy as np
 import pytest
 import torch
 
-from bothrow.acquisition import EpsilonGreedy, Greedy, ProbabilityOfSuccess, optimize_actions
-from bothrow.models.base import SuccessModel
+from bothrow.acquisition import (
+    EpsilonGreedyPolicy,
+    GreedyPolicy,
+    ProbabilityOfSuccess,
+    optimize_actions,
+)
+from bothrow.models.base import NormalMarginals, SuccessModel
 
 
 class BumpModel(SuccessModel):
@@ -12,6 +17,7 @@ class BumpModel(SuccessModel):
     name = "bump"
 
     def __init__(self):
+        super().__init__()
         self.peak_offset = torch.tensor([0.2, 0.7, 0.4], dtype=torch.float64)
 
     @property
@@ -33,9 +39,9 @@ class BumpModel(SuccessModel):
         p = self.probability(X)
         return torch.logit(p.clamp(1e-9, 1 - 1e-9)), torch.zeros_like(p)
 
-    # botorch's AcquisitionFunction only stores the model; no posterior is needed here.
-    def posterior(self, X):  # pragma: no cover - not used by ProbabilityOfSuccess
-        raise AssertionError
+    def posterior(self, X, *args, **kwargs):
+        mean, std = self.latent(X)
+        return NormalMarginals(mean, std * std)
 
 
 def test_probability_of_success_values():
@@ -49,7 +55,9 @@ def test_probability_of_success_values():
 @pytest.mark.parametrize("s", [0.0, 0.3, 0.5, 1.0])
 def test_greedy_finds_known_optimum_with_context_fixed(s):
     model = BumpModel()
-    a = Greedy().choose(model, torch.tensor([s], dtype=torch.float64), 3, np.random.default_rng(0))
+    a = GreedyPolicy().choose(
+        model, torch.tensor([s], dtype=torch.float64), 3, np.random.default_rng(0)
+    )
     torch.testing.assert_close(
         a, model.optimum(torch.tensor([s], dtype=torch.float64)), atol=2e-3, rtol=0
     )
@@ -66,7 +74,7 @@ def test_batched_optimisation_keeps_contexts_and_bounds():
 
 def test_epsilon_greedy_explores_at_rate_epsilon():
     model = BumpModel()
-    acq = EpsilonGreedy(0.3, Greedy(num_restarts=2))
+    acq = EpsilonGreedyPolicy(0.3, GreedyPolicy(num_restarts=2))
     rng = np.random.default_rng(2)
     ctx = torch.tensor([0.5], dtype=torch.float64)
     opt = model.optimum(ctx)
@@ -79,4 +87,4 @@ def test_epsilon_greedy_explores_at_rate_epsilon():
 @pytest.mark.parametrize("eps", [-0.1, 1.5])
 def test_epsilon_outside_unit_interval(eps):
     with pytest.raises(ValueError, match="epsilon"):
-        EpsilonGreedy(eps)
+        EpsilonGreedyPolicy(eps)

@@ -6,7 +6,7 @@ import torch
 from torch import Tensor
 
 from bothrow import Controller
-from bothrow.acquisition import InformationDirected, InformationRatio
+from bothrow.acquisition import IDSPolicy, InformationRatio
 from bothrow.errors import InvalidInput
 from bothrow.models import GPClassifier
 from bothrow.models.base import normal_cdf
@@ -59,7 +59,7 @@ def test_information_ratio_by_hand():
 
 
 def test_agreeing_draws_throw_their_common_best():
-    acq = InformationDirected(draws=2, num_restarts=4, raw_samples=64)
+    acq = IDSPolicy(draws=2, num_restarts=4, raw_samples=64)
     a = acq.choose(
         TwoWorlds([0.0, 0.0]), torch.tensor([0.5], dtype=T64), 1, np.random.default_rng(0)
     )
@@ -68,7 +68,7 @@ def test_agreeing_draws_throw_their_common_best():
 
 def test_disagreeing_draws_throw_between_their_bests_not_at_one():
     # The draws peak at 0.475 and 0.525; a throw between them risks least for what it tells.
-    acq = InformationDirected(draws=2, num_restarts=4, raw_samples=64)
+    acq = IDSPolicy(draws=2, num_restarts=4, raw_samples=64)
     picks = [
         float(acq.choose(TwoWorlds([-1.0, 1.0]), torch.tensor([0.5]), 1, np.random.default_rng(i)))
         for i in range(3)
@@ -79,11 +79,11 @@ def test_disagreeing_draws_throw_between_their_bests_not_at_one():
 
 def test_ids_refuses_other_objectives_few_draws_and_models_without_draws(fixed_model):
     with pytest.raises(InvalidInput, match="draws=1"):
-        InformationDirected(draws=1)
+        IDSPolicy(draws=1)
     with pytest.raises(InvalidInput, match="throughput"):
-        InformationDirected().set_objective(Throughput())
+        IDSPolicy().set_objective(Throughput())
     with pytest.raises(InvalidInput, match="draws posterior functions"):
-        InformationDirected().function(fixed_model, torch.zeros(1, 1), np.random.default_rng(0))
+        IDSPolicy().function(fixed_model, torch.zeros(1, 1), np.random.default_rng(0))
 
 
 def _fitted_gp() -> GPClassifier:
@@ -112,7 +112,7 @@ def test_batched_paths_agree_with_each_draw_and_with_one_path():
 
 def test_ids_is_a_physics_preset_policy_and_throws_inside_the_box():
     ctrl = Controller.preset("gp-phys:policy=ids,draws=4", seed=0)
-    assert isinstance(ctrl.acquisition, InformationDirected)
+    assert isinstance(ctrl.acquisition, IDSPolicy)
     assert ctrl.acquisition.draws == 4 and ctrl.acquisition.maxiter == 0
     a1 = ctrl.act(0.05, rng=np.random.default_rng(3))
     a2 = ctrl.act(0.05, rng=np.random.default_rng(3))

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from bothrow.acquisition import PathSample, ThompsonSampling, optimize_action
+from bothrow.acquisition import PathSample, ThompsonPolicy, optimize_action
 from bothrow.errors import InvalidInput
 from bothrow.models import GPClassifier
 
@@ -19,7 +19,7 @@ def test_path_sample_is_the_models_sampled_function(fixed_model):
 
 
 def test_thompson_maximises_the_sample_and_varies_between_draws(fixed_model, grid):
-    acq = ThompsonSampling()
+    acq = ThompsonPolicy()
     assert not acq.deterministic
     rng = np.random.default_rng(0)
     ctx = grid[2, 0, :1]
@@ -39,7 +39,7 @@ def test_thompson_maximises_the_sample_and_varies_between_draws(fixed_model, gri
 
 
 def test_thompson_is_reproducible_by_seed(fixed_model, grid):
-    acq = ThompsonSampling()
+    acq = ThompsonPolicy()
     ctx = grid[:, 0, :1]
     a1 = acq.choose_many(fixed_model, ctx, 1, np.random.default_rng(9))
     a2 = acq.choose_many(fixed_model, ctx, 1, np.random.default_rng(9))
@@ -66,11 +66,11 @@ def test_botorch_matheron_paths_serve_a_gp_without_its_own_sampler():
 
 
 def test_thompson_or_greedy_throws_the_greedy_action_at_its_rate(fixed_model, grid):
-    from bothrow.acquisition import Greedy, ThompsonOrGreedy
+    from bothrow.acquisition import GreedyPolicy, ThompsonOrGreedy
 
     ctx = grid[:, 0, :1].repeat(40, 1)  # 200 contexts
     always = ThompsonOrGreedy(1.0).choose_many(fixed_model, ctx, 1, np.random.default_rng(0))
-    greedy = Greedy(8, 256).choose_many(fixed_model, ctx, 1, np.random.default_rng(0))
+    greedy = GreedyPolicy(8, 256).choose_many(fixed_model, ctx, 1, np.random.default_rng(0))
     # The greedy throw of this posterior (probit of mu / sqrt(1 + sd^2)) is one point a context.
     assert torch.allclose(always, greedy, atol=1e-3)
     never = ThompsonOrGreedy(0.0).choose_many(fixed_model, ctx, 1, np.random.default_rng(0))

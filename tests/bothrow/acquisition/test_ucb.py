@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from bothrow.acquisition import LatentUCB, UpperConfidenceBound, optimize_actions
+from bothrow.acquisition import LatentUCB, UCBPolicy, optimize_actions
 from bothrow.errors import InvalidInput
 
 
@@ -19,7 +19,7 @@ def test_ucb_matches_hand_computed_values(fixed_model):
 
 @pytest.mark.parametrize("kappa", [0.0, 1.0, 2.0])
 def test_ucb_choice_is_the_bound_maximiser_at_each_context(fixed_model, grid, kappa):
-    acq = UpperConfidenceBound(kappa=kappa)
+    acq = UCBPolicy(kappa=kappa)
     contexts = grid[:, 0, :1]
     chosen = acq.choose_many(fixed_model, contexts, 1, np.random.default_rng(0))
     assert chosen.shape == (5, 1)
@@ -50,13 +50,13 @@ def test_optimisation_keeps_contexts_fixed_and_actions_in_bounds(fixed_model):
 
 def test_ucb_rejects_negative_kappa():
     with pytest.raises(InvalidInput, match="kappa"):
-        UpperConfidenceBound(kappa=-1.0)
+        UCBPolicy(kappa=-1.0)
     with pytest.raises(InvalidInput, match="kappa"):
-        UpperConfidenceBound(kappa=math.nan)
+        UCBPolicy(kappa=math.nan)
 
 
 def test_ucb_is_deterministic_by_seed(fixed_model):
-    acq = UpperConfidenceBound()
+    acq = UCBPolicy()
     ctx = torch.tensor([0.3], dtype=torch.float64)
     a1 = acq.choose(fixed_model, ctx, 1, np.random.default_rng(3))
     a2 = acq.choose(fixed_model, ctx, 1, np.random.default_rng(3))
@@ -64,12 +64,38 @@ def test_ucb_is_deterministic_by_seed(fixed_model):
 
 
 def test_lcb_is_the_lower_bound_and_prefers_the_surer_throw(fixed_model):
-    from bothrow.acquisition import LowerConfidenceBound
+    from bothrow.acquisition import LCBPolicy
 
     X = torch.tensor([[[0.5, 0.5]], [[0.0, 0.1]]], dtype=torch.float64)
-    acq = LowerConfidenceBound(kappa=1.5)
+    acq = LCBPolicy(kappa=1.5)
     values = acq.function(fixed_model, X[:, 0, :1], np.random.default_rng(0))(X)
     # mu - 1.5 sd: 2 - 1.05 and 1.2 - 0.45.
     assert values.tolist() == pytest.approx([0.95, 0.75], abs=1e-12)
     with pytest.raises(InvalidInput, match="kappa=-1"):
-        LowerConfidenceBound(kappa=-1)
+        LCBPolicy(kappa=-1)
+
+
+@pytest.mark.parametrize("kappa", [0.5, 1.0, 2.0])
+def test_latent_ucb_is_botorchs_upper_confidence_bound(kappa):
+    from botorch.acquisition import UpperConfidenceBound
+
+    from bothrow.models import GPClassifier
+
+    g = torch.Generator().manual_seed(0)
+    X = torch.rand(60, 2, generator=g, dtype=torch.float64)
+    model = GPClassifier(dim=2).fitted(X, (X[:, 0] > 0.5).double(), seed=0)
+    Q = torch.rand(50, 1, 2, generator=g, dtype=torch.float64)
+    ours = LatentUCB(model, kappa)(Q)
+    theirs = UpperConfidenceBound(model, beta=kappa**2)(Q)
+    torch.testing.assert_close(ours, theirs, atol=1e-12, rtol=0)
+
+
+def test_botorchs_monte_carlo_ucb_reads_the_marginals_as_the_analytic_one(fixed_model):
+    from botorch.acquisition import qUpperConfidenceBound
+    from botorch.sampling import SobolQMCNormalSampler
+
+    X = torch.tensor([[[0.5, 0.5]], [[0.0, 0.1]], [[1.0, 0.9]]], dtype=torch.float64)
+    sampler = SobolQMCNormalSampler(torch.Size([4096]), seed=0)
+    mc = qUpperConfidenceBound(fixed_model, beta=1.5**2, sampler=sampler)(X)
+    exact = LatentUCB(fixed_model, kappa=1.5)(X)
+    torch.testing.assert_close(mc, exact, atol=1e-2, rtol=0)

@@ -24,6 +24,13 @@ def fitted() -> GPClassifier:
     return GPClassifier(dim=2).fitted(X, y, seed=0)
 
 
+def _with_kernel(fitted: GPClassifier, kernel: str) -> GPClassifier:
+    """The module's classifier (Matern), or one fitted to the same data with ``kernel``."""
+    if kernel == "matern":
+        return fitted
+    return GPClassifier(dim=2, kernel=kernel).fitted(*_boundary_data(120), seed=0)
+
+
 def test_learns_a_known_2d_boundary(fitted):
     g = torch.linspace(0.02, 0.98, 25, dtype=torch.float64)
     X = torch.cartesian_prod(g, g)
@@ -44,11 +51,7 @@ def test_probability_is_the_probit_of_the_latent_marginal(fitted):
 
 @pytest.mark.parametrize("kernel", ["matern", "rbf"])
 def test_fast_latent_matches_the_botorch_posterior(fitted, kernel):
-    model = (
-        fitted
-        if kernel == "matern"
-        else GPClassifier(dim=2, kernel=kernel).fitted(*_boundary_data(120), seed=0)
-    )
+    model = _with_kernel(fitted, kernel)
     X = torch.rand(9, 2, generator=torch.Generator().manual_seed(2), dtype=torch.float64)
     mu, sd = model.latent(X)
     post = model.posterior(X)
@@ -235,3 +238,123 @@ def test_transfer_starts_from_the_old_mean_and_learns_the_difference():
     assert float(p[1]) < 0.2 and float(p[2]) > 0.8
     again = fitted.fitted(Xn, yn)
     assert again.base is old
+
+
+# -- the botorch posterior and the gpytorch pieces the fast paths replace ------------------------
+
+
+def test_posterior_at_single_points_is_the_fast_latent_exactly(fitted):
+    from bothrow.models.base import NormalMarginals
+
+    X = torch.rand(11, 1, 2, generator=torch.Generator().manual_seed(3), dtype=torch.float64)
+    post = fitted.posterior(X)
+    assert isinstance(post, NormalMarginals)
+    assert post.mean.shape == (11, 1, 1) and post.variance.shape == (11, 1, 1)
+    mu, sd = fitted.latent(X)
+    # Bit for bit: the acquisition functions read this posterior where they read latent().
+    assert torch.equal(post.mean.reshape(11, 1), mu)
+    assert torch.equal(post.variance.clamp_min(1e-12).sqrt().reshape(11, 1), sd)
+
+
+@pytest.mark.parametrize("kernel", ["matern", "rbf"])
+def test_joint_posterior_matches_gpytorchs_variational_posterior(fitted, kernel):
+    from botorch.models.approximate_gp import ApproximateGPyTorchModel
+
+    model = _with_kernel(fitted, kernel)
+    X = torch.rand(3, 5, 2, generator=torch.Generator().manual_seed(4), dtype=torch.float64)
+    ours = model.posterior(X)
+    theirs = ApproximateGPyTorchModel.posterior(model, X)  # gpytorch's lazy path
+    assert ours.mean.shape == theirs.mean.shape == (3, 5, 1)
+    torch.testing.assert_close(ours.mean, theirs.mean, atol=1e-6, rtol=0)
+    # gpytorch adds a jitter of 1e-6 to the predictive variances.
+    torch.testing.assert_close(
+        ours.distribution.covariance_matrix,
+        theirs.distribution.covariance_matrix,
+        atol=2e-6,
+        rtol=0,
+    )
+
+
+def test_posterior_refuses_what_a_bernoulli_latent_has_no_use_for(fitted):
+    X = torch.rand(2, 1, 2, dtype=torch.float64)
+    with pytest.raises(NotImplementedError, match="observation_noise"):
+        fitted.posterior(X, observation_noise=True)
+    with pytest.raises(NotImplementedError, match="output_indices"):
+        fitted.posterior(X, output_indices=[0])
+
+
+def test_transfer_posterior_carries_the_prior_mean(fitted):
+    from botorch.models.approximate_gp import ApproximateGPyTorchModel
+
+    X, y = _boundary_data(40, seed=5)
+    new = fitted.restarted(transfer=True).fitted(X, y, seed=0)
+    Q = torch.rand(6, 1, 2, generator=torch.Generator().manual_seed(6), dtype=torch.float64)
+    post = new.posterior(Q)
+    mu, _ = new.latent(Q)
+    assert torch.equal(post.mean.reshape(6, 1), mu)
+    # gpytorch's posterior of the residual GP alone, plus the base's mean.
+    residual = ApproximateGPyTorchModel.posterior(new, Q).mean.reshape(6, 1)
+    torch.testing.assert_close(mu, residual + fitted.latent(Q)[0], atol=1e-6, rtol=0)
+
+
+def test_elbo_is_gpytorchs_variational_elbo(fitted):
+    from gpytorch.mlls import VariationalELBO
+
+    from bothrow.models.gp import _elbo
+
+    gp = fitted.model
+    X, y = fitted.train_inputs[0], gp.train_targets
+    params = [p for p in gp.parameters() if p.requires_grad]
+    with torch.enable_grad():
+        ours = _elbo(gp, X, y)
+        g_ours = torch.autograd.grad(ours, params)
+        gp.train()
+        try:
+            mll = VariationalELBO(fitted.likelihood, gp, num_data=X.shape[0])
+            theirs = mll(gp(X), y)
+            g_theirs = torch.autograd.grad(theirs, params)
+        finally:
+            gp.eval()
+    # The same objective up to the priors' normalising constants, so the same gradient (but for
+    # the 1e-6 jitter gpytorch adds to the latent variances).
+    for a, b in zip(g_ours, g_theirs, strict=True):
+        torch.testing.assert_close(a, b, atol=2e-5, rtol=1e-4)
+    const = float((theirs - ours).detach())
+    gp2 = GPClassifier(dim=2).fitted(X[:60], y[:60], seed=0).model
+    with torch.no_grad():
+        gp2.train()
+        try:
+            other = VariationalELBO(fitted.likelihood, gp2, num_data=60)(gp2(X[:60]), y[:60])
+        finally:
+            gp2.eval()
+        # Normalising constants of the priors, per throw: the same at any parameters.
+        assert float(other - _elbo(gp2, X[:60], y[:60])) * 60 == pytest.approx(
+            const * 120, abs=1e-4
+        )
+
+
+def test_priors_live_in_one_place_and_are_the_modules_priors():
+    from bothrow.models.gp import CLASSIFIER_PRIORS, _LatentGP
+
+    gp = _LatentGP(torch.full((1, 2), 0.5, dtype=torch.float64), "matern", CLASSIFIER_PRIORS)
+
+    def both(ls: float, os_: float, c: float) -> tuple[float, float]:
+        with torch.no_grad():
+            gp.covar_module.base_kernel.lengthscale = torch.full((1, 2), ls, dtype=torch.float64)
+            gp.covar_module.outputscale = torch.tensor(os_, dtype=torch.float64)
+            gp.mean_module.constant.fill_(c)
+            module = sum(
+                float(prior.log_prob(closure(mod)).sum())
+                for _, mod, prior, closure, _ in gp.named_priors()
+            )
+            ours = float(
+                gp.priors.log_prior(
+                    gp.covar_module.base_kernel.lengthscale,
+                    gp.covar_module.outputscale,
+                    gp.mean_module.constant,
+                )
+            )
+        return ours, module
+
+    a, b = both(0.3, 4.0, -1.0), both(0.7, 1.5, 0.4)
+    assert a[1] - a[0] == pytest.approx(b[1] - b[0], abs=1e-9)

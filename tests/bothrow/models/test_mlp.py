@@ -53,3 +53,16 @@ def test_early_stopping_like_scikit_learn():
     X = torch.rand(40, 2, dtype=torch.float64)
     m = MLPModel(dim=2, hidden=(4,)).fitted(X, torch.ones(40, dtype=torch.float64), seed=0)
     assert m.epochs_run <= 200
+
+
+def test_posterior_is_the_deterministic_logit():
+    from botorch.posteriors.ensemble import EnsemblePosterior
+
+    X = torch.rand(40, 2, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
+    model = MLPModel(dim=2, hidden=(8,)).fitted(X, (X[:, 0] > 0.5).double(), seed=0)
+    Q = torch.rand(7, 1, 2, generator=torch.Generator().manual_seed(1), dtype=torch.float64)
+    post = model.posterior(Q)
+    assert isinstance(post, EnsemblePosterior)
+    mu, sd = model.latent(Q)
+    assert torch.equal(post.mean.reshape(7, 1), mu)
+    assert bool((post.variance == 0).all()) and bool((sd == 0).all())

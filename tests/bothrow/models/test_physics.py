@@ -237,3 +237,18 @@ def test_mixed_policy_and_residual_scale_are_preset_options():
         Controller.preset("gp-phys:greedy_rate=0.3")
     with pytest.raises(InvalidInput, match="residual_scale=-1"):
         Controller.preset("gp-phys:residual_scale=-1")
+
+
+def test_posterior_is_the_physics_plus_the_residual():
+    model = PhysicsGP(paper_space())
+    Q = torch.rand(5, 1, 4, generator=torch.Generator().manual_seed(0), dtype=T64)
+    post = model.posterior(Q)
+    mu, sd = model.latent(Q)
+    assert torch.equal(post.mean.reshape(5, 1), mu)
+    assert torch.equal(post.variance.clamp_min(1e-12).sqrt().reshape(5, 1), sd)
+    # Before a fit the residual is its prior: the physics on the probit scale plus its constant.
+    physics = torch.special.ndtri(
+        model.cell_posterior.probability(Q.squeeze(-2)).clamp(1e-6, 1 - 1e-6)
+    )
+    constant = model.model.mean_module.constant.detach()
+    torch.testing.assert_close(mu.squeeze(-1), physics + constant, atol=1e-9, rtol=0)

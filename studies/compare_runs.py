@@ -3,9 +3,10 @@
 A study is reproducible bit for bit: the same command on the same code gives the same stored
 results, and a change that must not move the results (a refactoring) must leave them equal.
 This reads every JSON file the two folders share (``runs.json``, ``runs/*.json``,
-``summary.json``, ``ceilings.json``, ...), drops the wall-clock fields (keys ending in
-``seconds``) and the configuration's output folder, and compares the rest exactly: floats by
-equality, not within a tolerance. It prints one line per file and exits 1 on any difference.
+``summary.json``, ``ceilings.json``, ...), drops the wall-clock fields (keys that name
+``seconds`` or end in ``_ms``) and the configuration's output folder, and compares the rest
+exactly: floats by their shortest round-trip text (so equal bits, NaN where NaN was), not within
+a tolerance. It prints one line per file and exits 1 on any difference.
 
 Example::
 
@@ -24,14 +25,15 @@ from typing import Any
 _SKIPPED = ("out",)
 
 
+def _timing(key: str) -> bool:
+    """Whether ``key`` names a wall-clock time (``seconds``, ``fit_seconds``, ``decide_ms``)."""
+    return "seconds" in key or key.endswith("_ms")
+
+
 def _results(value: Any) -> Any:
-    """``value`` without timings (keys ending in ``seconds``) and output folders."""
+    """``value`` without timings and output folders."""
     if isinstance(value, dict):
-        return {
-            k: _results(v)
-            for k, v in value.items()
-            if not (str(k).endswith("seconds") or k in _SKIPPED)
-        }
+        return {k: _results(v) for k, v in value.items() if not (_timing(str(k)) or k in _SKIPPED)}
     if isinstance(value, list):
         return [_results(v) for v in value]
     return value
@@ -63,7 +65,8 @@ def compare(before: Path, after: Path) -> list[tuple[str, bool, int]]:
     for name in names:
         a = _results(json.loads((before / name).read_text()))
         b = _results(json.loads((after / name).read_text()))
-        out.append((name, a == b, _numbers(a)))
+        same = json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)
+        out.append((name, same, _numbers(a)))
     return out
 
 

@@ -11,8 +11,9 @@ def _write(folder, runs, summary):
 
 
 def test_equal_results_with_other_timings_and_folders_compare_equal(tmp_path, capsys):
-    _write(tmp_path / "b", {"esr": [0.5, 0.75], "seconds": 3.0}, {"x": {"fit_seconds": 1}})
-    _write(tmp_path / "c", {"esr": [0.5, 0.75], "seconds": 9.0}, {"x": {"fit_seconds": 7}})
+    nan = float("nan")
+    _write(tmp_path / "b", {"esr": [0.5, nan], "seconds": 3.0}, {"x": {"fit_ms": 1}})
+    _write(tmp_path / "c", {"esr": [0.5, nan], "seconds": 9.0}, {"x": {"fit_ms": 7}})
     assert main([str(tmp_path / "b"), str(tmp_path / "c")]) == 0
     assert "3 of 3 files equal" in capsys.readouterr().out
 

@@ -23,10 +23,22 @@ than the cell's irreducible misses warrant, and a CUSUM fed an overconfident mod
 stationary cell. Before the model has been fitted on ``warmup`` throws (since the start, or
 since the last adaptation) its predictions are not tested at all.
 
-False alarms: under ``H0`` the run length to a false alarm of a CUSUM grows like
-:math:`e^{h}`; :func:`false_alarm_rate` measures it by simulation on streams drawn from a
-model's own predictions, and the defaults (``h`` = :data:`DEFAULT_THRESHOLD`) keep it below one
-per 10,000 throws on the streams of ``bothrow study drift`` (docs/studies/drift.md).
+False alarms: under ``H0`` (each outcome a draw of ``Bernoulli(p)`` at predictions in
+``[clip, 1 - clip]``) :math:`e^{S}` is a martingale during an excursion of ``S`` above 0, and
+an excursion can only start with a miss, at height :math:`\ell_0 = \log\frac{1-p_1}{1-p}`.
+By Ville's inequality it reaches ``h`` with probability at most :math:`e^{\ell_0 - h}`, so the
+expected number of false alarms over a stream of throws is at most
+
+.. math::
+
+    \sum_k (1 - p_k)\, e^{\ell_0(p_k) - h} = e^{-h} \sum_k (1 - p_{1,k}) \le n\, e^{-h},
+
+which :func:`false_alarm_bound` computes for a stream of predictions: at ``h`` =
+:data:`DEFAULT_THRESHOLD` = 9 at most 1.23 per 10,000 throws whatever the predictions, and
+:math:`e^{-9}(1 - p_1)` a throw (0.21 per 10,000 at ``p`` = 0.95) on a model that is sure of
+its throws. :func:`false_alarm_rate` measures the rate by simulation on streams drawn from a
+model's own predictions; ``bothrow study drift`` reports both on its stationary throws
+(docs/studies/drift.md).
 
 Example:
     >>> import numpy as np
@@ -57,6 +69,7 @@ __all__ = [
     "DEFAULT_WARMUP",
     "BernoulliCusum",
     "Detection",
+    "false_alarm_bound",
     "false_alarm_rate",
 ]
 
@@ -226,3 +239,37 @@ def false_alarm_rate(
         for i, (pi, ri) in enumerate(zip(p, outcomes, strict=True)):
             alarms += test.update(i + 1, float(pi), int(ri)) is not None
     return alarms, int(repeats) * int(p.shape[0])
+
+
+def false_alarm_bound(
+    p: np.ndarray,
+    odds_ratio: float = DEFAULT_ODDS_RATIO,
+    threshold: float = DEFAULT_THRESHOLD,
+    clip: float = DEFAULT_CLIP,
+) -> float:
+    r"""Upper bound on the expected false alarms of a :class:`BernoulliCusum` over a stream.
+
+    An excursion of the statistic above 0 starts only with a miss, at
+    :math:`\ell_0 = \log\frac{1 - p_1}{1 - p}`, and :math:`e^S` is a martingale under the model
+    (outcomes drawn from predictions in ``[clip, 1 - clip]``; a sharper prediction, clipped,
+    only makes it a supermartingale), so by Ville's inequality it reaches ``threshold`` with
+    probability at most :math:`e^{\ell_0 - h}`. Summed over the throws:
+    :math:`e^{-h} \sum_k (1 - p_k) e^{\ell_0(p_k)}`, at most ``len(p) * exp(-threshold)``.
+
+    Args:
+        p: Predicted success probabilities of the throws, shape ``n`` (None or NaN entries are
+            throws without a prediction, never tested).
+        odds_ratio: The test's alternative (see :class:`BernoulliCusum`).
+        threshold: The test's threshold ``h``.
+        clip: The test's clipping of the predictions.
+
+    Returns:
+        The bound on the expected number of alarms over the stream.
+    """
+    test = BernoulliCusum(odds_ratio, threshold, clip, warmup=0)
+    q = np.asarray([np.nan if v is None else v for v in np.ravel(p)], dtype=np.float64)
+    q = q[np.isfinite(q)]
+    c = np.clip(q, test.clip, 1.0 - test.clip)
+    p1 = test.odds_ratio * c / (1.0 - c + test.odds_ratio * c)
+    # (1 - p) times the start of an excursion, e^{l0} = (1 - p1) / (1 - p_clipped).
+    return float(np.sum((1.0 - q) * (1.0 - p1) / (1.0 - c)) * math.exp(-test.threshold))

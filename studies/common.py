@@ -47,9 +47,13 @@ def output_dir(root: str | os.PathLike[str], study: str, variant: str = "") -> P
     """Create ``root/study[-variant]`` and record the exact command that fills it."""
     path = Path(root) / (f"{study}-{variant}" if variant else study)
     path.mkdir(parents=True, exist_ok=True)
-    cmd = " ".join(shlex.quote(a) for a in [Path(sys.argv[0]).name, *sys.argv[1:]])
-    (path / "command.txt").write_text(cmd + "\n")
+    (path / "command.txt").write_text(command_line() + "\n")
     return path
+
+
+def command_line() -> str:
+    """The command this process was started with, as a shell would take it."""
+    return " ".join(shlex.quote(a) for a in [Path(sys.argv[0]).name, *sys.argv[1:]])
 
 
 def write_json(path: str | os.PathLike[str], data: Any) -> None:

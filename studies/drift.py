@@ -12,7 +12,9 @@ Scenarios (``sims.drift``): ``step-delay`` (+8 ms release delay), ``ramp-delay``
 Variants: ``none`` (the loop tests and logs, and changes nothing), ``restart`` (a new
 controller from the preset at the change, told when it happened: the from-scratch baseline),
 ``window`` and ``transfer`` (the loop's adaptations after a detected change, see
-:meth:`bothrow.controller.Controller.adapt`).
+:meth:`bothrow.controller.Controller.adapt`), and ``window-known`` and ``transfer-known`` (the
+same adaptations made at the change itself, as if the detector had no delay: they separate
+what the detector's delay costs from what the adaptation itself does).
 
 Measured in each continuation: the greedy policy's true ESR at ``eval_contexts`` fixed
 contexts every ``eval_every`` throws (exact on the projectile cell, in the changed world); the
@@ -45,8 +47,10 @@ from typing import Any
 
 import numpy as np
 
+from bothrow.drift import DEFAULT_WARMUP, false_alarm_bound
 from studies.common import (
     add_dataclass_arguments,
+    command_line,
     output_dir,
     parse_preset,
     run_all,
@@ -55,7 +59,9 @@ from studies.common import (
 )
 
 SCENARIOS = ("step-delay", "ramp-delay", "bucket", "stationary")
-VARIANTS = ("none", "restart", "window", "transfer")
+VARIANTS = ("none", "restart", "window", "transfer", "window-known", "transfer-known")
+#: The variants run by default (the ``-known`` ones are diagnostics).
+DEFAULT_VARIANTS = VARIANTS[:4]
 
 
 @dataclass
@@ -64,7 +70,8 @@ class DriftStudyConfig:
 
     Args:
         scenarios: Scenarios run: step-delay, ramp-delay, bucket and/or stationary.
-        variants: What happens at a change: none, restart, window and/or transfer.
+        variants: What happens at a change: none, restart, window, transfer, window-known
+            and/or transfer-known.
         ramp_variants: The variants run on the ramp-delay scenario (a subset of variants).
         preset: Controller preset (NAME:KEY=VALUE,... passes options).
         seeds: Seeds first_seed..first_seed+seeds-1, each with its own stationary phase.
@@ -78,11 +85,12 @@ class DriftStudyConfig:
         workers: Parallel worker processes (default: all cores).
         out: Folder that receives the study's results.
         figures: Also copy the figures and the table to this folder.
-        from_runs: Instead of running, summarise this study folder's runs.
+        from_runs: Instead of running, summarise the results of the seeds stored in this folder.
+        detectors: Also compare change tests ODDS:THRESHOLD (e.g. 0.5:9) on the runs' streams.
     """
 
     scenarios: tuple[str, ...] = SCENARIOS
-    variants: tuple[str, ...] = VARIANTS
+    variants: tuple[str, ...] = DEFAULT_VARIANTS
     ramp_variants: tuple[str, ...] = VARIANTS
     preset: str = "gp"
     seeds: int = 1
@@ -97,6 +105,18 @@ class DriftStudyConfig:
     out: str = "runs"
     figures: str = ""
     from_runs: str = ""
+    detectors: tuple[str, ...] = ()
+
+
+def parse_detector(text: str) -> tuple[float, float]:
+    """``ODDS:THRESHOLD`` (``0.25:9``) as numbers, or SystemExit naming the bad value."""
+    odds, sep, h = str(text).partition(":")
+    try:
+        if not sep:
+            raise ValueError(text)
+        return float(odds), float(h)
+    except ValueError:
+        raise SystemExit(f"detector {text!r} is not ODDS:THRESHOLD (e.g. 0.25:9)") from None
 
 
 def _loop(cell: Any, ctrl: Any, throws: int, adapt: str | None, progress: Any) -> Any:
@@ -192,6 +212,9 @@ def continuation(
     if variant == "restart":
         name, options = parse_preset(preset)
         ctrl = Controller.preset(name, seed=seed + 1000, refit_every=refit_every, **options)
+    elif variant.endswith("-known"):
+        # The adaptation at the change itself: the next fit is on the changed cell's throws.
+        ctrl.adapt(ctrl.n_observations, variant.removesuffix("-known"))
     S_eval = cell.space.context.sample(np.random.default_rng([seed, 7]), eval_contexts)[:, 0]
     score_rng = np.random.default_rng([seed, 11])
     k_eval: list[int] = []
@@ -210,7 +233,7 @@ def continuation(
             score(stats.throws)
 
     score(0)
-    adapt = {"none": "none", "restart": None}.get(variant, variant)
+    adapt = {"none": "none", "restart": None}.get(variant, variant.removesuffix("-known"))
     change_at = cell.throws_made + 1
     start = time.perf_counter()
     _, recs, detections = _loop(cell, ctrl, after, adapt, progress)
@@ -247,8 +270,6 @@ def misses_until(run: dict[str, Any], level: float) -> tuple[int, bool]:
 
 def summarise(stationary: list[dict], runs: list[dict], cfg: DriftStudyConfig) -> dict:
     """The table's figures per (scenario, variant), and the false-alarm counts."""
-    from bothrow.drift import false_alarm_rate
-
     rows = []
     for scenario in cfg.scenarios:
         for variant in cfg.variants:
@@ -281,33 +302,147 @@ def summarise(stationary: list[dict], runs: list[dict], cfg: DriftStudyConfig) -
                 }
             )
     # False alarms: the stationary throws themselves, then redrawn outcomes of their predictions.
-    counted = [s for s in stationary if s["detections"] is not None]
-    real_throws = sum(len(s["outcomes"]) for s in counted)
-    real_alarms = sum(len(s["detections"]) for s in counted)
-    p_streams = [[p for p in s["p"] if p is not None] for s in stationary]
-    for r in runs:
-        if r["scenario"] == "stationary" and r["variant"] == "none":
-            real_throws += len(r["outcomes"])
-            real_alarms += len(r["detections"])
-            p_streams.append([p for p in r["p"] if p is not None])
-    rng = np.random.default_rng(12345)
-    replay_alarms = replay_throws = 0
-    for stream in p_streams:
-        if not stream:
-            continue
-        repeats = -(-cfg.false_alarm_throws // (len(stream) * len(p_streams)))
-        a, n = false_alarm_rate(np.asarray(stream), rng, repeats=max(repeats, 1))
-        replay_alarms += a
-        replay_throws += n
+    streams = stationary_streams(stationary, runs, DEFAULT_WARMUP)
+    counted = [s for s in streams if s["detections"] is not None]
+    replayed, replay_throws = replay_false_alarms(streams, cfg.false_alarm_throws)
     return {
         "rows": rows,
         "false_alarms": {
-            "stationary_throws": real_throws,
-            "stationary_alarms": real_alarms,
+            "stationary_throws": sum(len(s["outcomes"]) for s in counted),
+            "stationary_alarms": sum(len(s["detections"]) for s in counted),
+            "stationary_bound": sum(false_alarm_bound(s["p"]) for s in counted),
             "replayed_throws": replay_throws,
-            "replayed_alarms": replay_alarms,
+            "replayed_alarms": replayed,
+            "replayed_bound": sum(false_alarm_bound(s["p"]) for s in streams)
+            * replay_throws
+            / max(sum(len(s["p"]) for s in streams), 1),
         },
     }
+
+
+def stationary_streams(stationary: list[dict], runs: list[dict], warmup: int) -> list[dict]:
+    """The throws the loop tested on an unchanged cell: predictions, outcomes, alarms.
+
+    Each seed's stationary phase after its first ``warmup`` throws (the loop does not test a
+    model fitted on fewer), and the ``stationary`` continuations. ``detections`` is None for a
+    phase whose alarms were not kept (an old study folder).
+    """
+    streams = [
+        {"p": s["p"][warmup:], "outcomes": s["outcomes"][warmup:], "detections": s["detections"]}
+        for s in stationary
+    ]
+    streams += [r for r in runs if r["scenario"] == "stationary" and r["variant"] == "none"]
+    return [s for s in streams if s["p"]]
+
+
+def replay_false_alarms(streams: list[dict], throws: int, **cusum: Any) -> tuple[int, int]:
+    """Alarms on outcomes redrawn from the streams' predictions, to at least ``throws`` throws."""
+    from bothrow.drift import false_alarm_rate
+
+    rng = np.random.default_rng(12345)
+    total = sum(len(s["p"]) for s in streams)
+    alarms = count = 0
+    for s in streams:
+        p = np.asarray([np.nan if v is None else v for v in s["p"]], dtype=np.float64)
+        p = p[np.isfinite(p)]
+        if not p.size:
+            continue
+        a, n = false_alarm_rate(p, rng, repeats=max(-(-throws // total), 1), **cusum)
+        alarms, count = alarms + a, count + n
+    return alarms, count
+
+
+def first_alarm(run: dict[str, Any], **cusum: Any) -> int | None:
+    """The throw (from 1) at which a change test first alarms on a stored run (None: never).
+
+    The test is a :class:`~bothrow.drift.BernoulliCusum` with ``cusum``'s options, fed the
+    run's own predictions and outcomes. On a ``none`` continuation (which never adapts) this is
+    exactly the first detection an adapting run would make with that test: every variant
+    throws the same until it adapts.
+    """
+    from bothrow.drift import BernoulliCusum
+
+    test = BernoulliCusum(**{**cusum, "warmup": 0})
+    for k, (p, r) in enumerate(zip(run["p"], run["outcomes"], strict=True), start=1):
+        if r in (0, 1) and test.update(k, p, r) is not None:
+            return k
+    return None
+
+
+def detector_table(
+    stationary: list[dict],
+    runs: list[dict],
+    settings: Sequence[tuple[float, float]],
+    throws: int,
+    warmup: int,
+) -> list[dict[str, Any]]:
+    """Change tests compared on the study's own streams: false alarms against detection delay.
+
+    For each ``(odds_ratio, threshold)``: the alarms on the stationary streams' actual outcomes
+    (each seed's stationary phase after its first ``warmup`` throws, and the ``stationary``
+    continuations), the alarms on outcomes redrawn from those streams' predictions
+    (:func:`bothrow.drift.false_alarm_rate`, to at least ``throws`` throws), and the first
+    alarm on each changing scenario's ``none`` continuations.
+    """
+    streams = stationary_streams(stationary, runs, warmup)
+    changed = [r for r in runs if r["scenario"] != "stationary" and r["variant"] == "none"]
+    rows = []
+    for odds, h in settings:
+        cusum = {"odds_ratio": odds, "threshold": h}
+        actual = 0
+        for s in streams:
+            k, rest = 0, s
+            # Every alarm on the stream (the test restarts after each).
+            while (a := first_alarm(rest, **cusum)) is not None:
+                actual += 1
+                k += a
+                rest = {"p": s["p"][k:], "outcomes": s["outcomes"][k:]}
+        alarms, total = replay_false_alarms(streams, throws, **cusum)
+        delays = {}
+        for scenario in dict.fromkeys(r["scenario"] for r in changed):
+            delays[scenario] = [
+                first_alarm(r, **cusum) for r in changed if r["scenario"] == scenario
+            ]
+        rows.append(
+            {
+                "odds_ratio": odds,
+                "threshold": h,
+                "stationary_throws": sum(len(s["outcomes"]) for s in streams),
+                "stationary_alarms": actual,
+                "replayed_throws": total,
+                "replayed_alarms": alarms,
+                "bound_per_10000": 1e4
+                * sum(false_alarm_bound(s["p"], odds, h) for s in streams)
+                / max(sum(len(s["p"]) for s in streams), 1),
+                "first_alarm": delays,
+            }
+        )
+    return rows
+
+
+def detector_markdown(rows: list[dict[str, Any]]) -> str:
+    """:func:`detector_table` as a markdown table."""
+    scenarios = list(dict.fromkeys(s for r in rows for s in r["first_alarm"]))
+    lines = [
+        "| odds ratio | threshold | alarms on stationary throws | alarms on replayed throws | "
+        "bound per 10,000 | "
+        + " | ".join(f"first alarm, {s} (per seed)" for s in scenarios)
+        + " |",
+        "|" + "---|" * (5 + len(scenarios)),
+    ]
+    for r in rows:
+        cells = [
+            ", ".join("-" if d is None else str(d) for d in r["first_alarm"].get(s, []))
+            for s in scenarios
+        ]
+        lines.append(
+            f"| {r['odds_ratio']:g} | {r['threshold']:g} | "
+            f"{r['stationary_alarms']} in {r['stationary_throws']} | "
+            f"{r['replayed_alarms']} in {r['replayed_throws']} | {r['bound_per_10000']:.2f} | "
+            + " | ".join(cells)
+            + " |"
+        )
+    return "\n".join(lines) + "\n"
 
 
 def table_markdown(summary: dict, after: int) -> str:
@@ -335,11 +470,49 @@ def table_markdown(summary: dict, after: int) -> str:
     fa = summary["false_alarms"]
     lines.append("")
     lines.append(
-        f"False alarms: {fa['stationary_alarms']} in {fa['stationary_throws']} stationary "
-        f"throws of the loop; {fa['replayed_alarms']} in {fa['replayed_throws']} throws redrawn "
-        "from the model's own predictions."
+        f"False alarms: {fa['stationary_alarms']} in {fa['stationary_throws']} tested "
+        f"stationary throws of the loop (bound {fa['stationary_bound']:.3f}); "
+        f"{fa['replayed_alarms']} in {fa['replayed_throws']} throws redrawn from the model's "
+        f"own predictions (bound {fa['replayed_bound']:.3f}). The bound is the test's stated "
+        "false-alarm rate, bothrow.drift.false_alarm_bound: the expected alarms at most."
     )
+    targets = target_ratios(summary)
+    if targets:
+        lines.append("")
+        lines.append(
+            f"| scenario | variant | misses to ESR 90% / restart's (target <= 0.5) | "
+            f"misses in {after} / no adaptation's (target <= 0.25) |"
+        )
+        lines.append("|---|---|---|---|")
+        for t in targets:
+            lines.append(
+                f"| {t['scenario']} | {t['variant']} | {t['to_90_vs_restart']:.2f} | "
+                f"{t['after_vs_none']:.2f} |"
+            )
     return "\n".join(lines) + "\n"
+
+
+def target_ratios(summary: dict) -> list[dict[str, Any]]:
+    """Each adaptation's misses against the baselines of its scenario (the issue's targets).
+
+    ``to_90_vs_restart``: misses until the greedy ESR is back at 90%, over restarting from
+    scratch's; ``after_vs_none``: misses over the throws after the change, over not adapting's.
+    """
+    by = {(r["scenario"], r["variant"]): r for r in summary["rows"]}
+    out = []
+    for (scenario, variant), r in by.items():
+        restart, none = by.get((scenario, "restart")), by.get((scenario, "none"))
+        if variant in ("none", "restart") or restart is None or none is None:
+            continue
+        out.append(
+            {
+                "scenario": scenario,
+                "variant": variant,
+                "to_90_vs_restart": r["misses_to_90"] / max(restart["misses_to_90"], 1e-9),
+                "after_vs_none": r["misses_after"] / max(none["misses_after"], 1e-9),
+            }
+        )
+    return out
 
 
 def figures(runs: list[dict], cfg: DriftStudyConfig, out: Path) -> list[Path]:
@@ -373,6 +546,28 @@ def figures(runs: list[dict], cfg: DriftStudyConfig, out: Path) -> list[Path]:
     return [path]
 
 
+def stored_results(folder: Path, seeds: Sequence[int]) -> tuple[list[dict], list[dict]]:
+    """The results of ``seeds`` stored in a study folder: stationary phases and continuations.
+
+    Whichever commands made them (a study resumed with other seeds or variants adds to the
+    same folder), in the order a single run makes them (seed, then scenario, then variant).
+
+    Raises:
+        SystemExit: When the folder holds no stationary phase of these seeds.
+    """
+    stationary = [json.loads(p.read_text()) for p in folder.glob("state-seed*.json")]
+    stationary = [s for s in stationary if s["seed"] in seeds]
+    if not stationary:
+        raise SystemExit(f"{folder} holds no results of seeds {list(seeds)} (state-seedN.json)")
+    runs = [json.loads(p.read_text()) for p in folder.glob("run-*.json")]
+    runs = [r for r in runs if r["seed"] in seeds]
+    stationary.sort(key=lambda s: s["seed"])
+    runs.sort(
+        key=lambda r: (r["seed"], SCENARIOS.index(r["scenario"]), VARIANTS.index(r["variant"]))
+    )
+    return stationary, runs
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the study (see the module docstring)."""
     parser = argparse.ArgumentParser(prog="bothrow study drift", description=__doc__)
@@ -385,12 +580,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         if v not in VARIANTS:
             raise SystemExit(f"unknown variant {v!r}: one of {', '.join(VARIANTS)}")
     parse_preset(cfg.preset)
+    settings = [parse_detector(d) for d in cfg.detectors]
     out = Path(cfg.from_runs) if cfg.from_runs else output_dir(cfg.out, "drift")
     workers = cfg.workers or None
     seeds = list(range(cfg.first_seed, cfg.first_seed + cfg.seeds))
     if cfg.from_runs:
-        data = json.loads((out / "runs.json").read_text())
-        stationary, runs = data["stationary"], data["runs"]
+        stationary, runs = stored_results(out, seeds)
     else:
         write_json(out / "config.json", asdict(cfg))
         states = {s: str(out / f"state-seed{s}.pkl") for s in seeds}
@@ -430,17 +625,26 @@ def main(argv: Sequence[str] | None = None) -> int:
         runs = run_all(continuation, tasks, workers=workers)
         write_json(out / "runs.json", {"stationary": stationary, "runs": runs})
     summary = summarise(stationary, runs, cfg)
+    summary["targets"] = target_ratios(summary)
     write_json(out / "summary.json", summary)
     table = table_markdown(summary, cfg.after)
     (out / "table.md").write_text(table)
     paths = figures(runs, cfg, out)
     print(table)
+    if settings:
+        rows = detector_table(stationary, runs, settings, cfg.false_alarm_throws, DEFAULT_WARMUP)
+        write_json(out / "detectors.json", rows)
+        detectors = detector_markdown(rows)
+        (out / "detectors.md").write_text(detectors)
+        print(detectors)
     if cfg.figures:
         dest = Path(cfg.figures)
         dest.mkdir(parents=True, exist_ok=True)
-        for p in [*paths, out / "table.md", out / "command.txt"]:
+        for p in [*paths, out / "table.md", out / "detectors.md"]:
             if p.exists():
                 shutil.copy(p, dest / p.name)
+        # The command that made these figures (a summary of stored runs names its folder).
+        (dest / "command.txt").write_text(command_line() + "\n")
     return 0
 
 

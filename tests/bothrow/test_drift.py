@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from bothrow.drift import BernoulliCusum, false_alarm_rate
+from bothrow.drift import BernoulliCusum, false_alarm_bound, false_alarm_rate
 from bothrow.errors import InvalidInput
 
 
@@ -72,3 +72,17 @@ def test_bad_settings_are_refused(kwargs):
 def test_an_unknown_outcome_is_refused():
     with pytest.raises(InvalidInput, match="outcome"):
         BernoulliCusum(warmup=0).update(1, 0.5, -1)
+
+
+@pytest.mark.parametrize("p", [0.95, 0.7], ids=["p95", "p70"])
+def test_the_false_alarm_bound_holds_and_is_not_vacuous_at_a_low_threshold(p):
+    # At h = 3 alarms are frequent enough to count: the measured count stays below the bound,
+    # and the bound is within a small factor of it (the overshoot over h is what it loses).
+    rng = np.random.default_rng(3)
+    stream = np.full(20_000, p)
+    alarms, _ = false_alarm_rate(stream, rng, threshold=3.0)
+    bound = false_alarm_bound(stream, threshold=3.0)
+    assert alarms <= bound <= 8 * alarms
+    # Never above n e^-h, and throws without a prediction are not counted.
+    assert false_alarm_bound(stream) <= stream.size * math.exp(-9.0)
+    assert false_alarm_bound([None, float("nan")]) == 0.0

@@ -640,9 +640,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     if cfg.figures:
         dest = Path(cfg.figures)
         dest.mkdir(parents=True, exist_ok=True)
-        for p in [*paths, out / "table.md", out / "detectors.md"]:
-            if p.exists():
-                shutil.copy(p, dest / p.name)
+        for p in paths:
+            shutil.copy(p, dest / p.name)
+        # The tables as text beside the figures (a .md there would be a page of the docs).
+        shutil.copy(out / "table.md", dest / "drift-table.txt")
+        if settings:
+            shutil.copy(out / "detectors.md", dest / "drift-detectors.txt")
         # The command that made these figures (a summary of stored runs names its folder).
         (dest / "command.txt").write_text(command_line() + "\n")
     return 0

@@ -74,7 +74,15 @@ from bothrow.errors import InvalidInput, StoreError
 from bothrow.space import Space
 from bothrow.types import Outcome
 
-__all__ = ["SCHEMA_VERSION", "RunInfo", "Store", "ThrowRecord", "csv_columns"]
+__all__ = [
+    "CHECKS",
+    "FULL_CHECK_BYTES",
+    "SCHEMA_VERSION",
+    "RunInfo",
+    "Store",
+    "ThrowRecord",
+    "csv_columns",
+]
 
 log = logging.getLogger(__name__)
 
@@ -82,6 +90,16 @@ log = logging.getLogger(__name__)
 SCHEMA_VERSION = 4
 
 _APPLICATION = "bothrow"
+
+#: The integrity checks on opening (see :class:`Store`).
+CHECKS = ("auto", "full", "quick")
+
+#: Largest log that ``check="auto"`` checks in full on every open: SQLite's ``quick_check``
+#: reads every page, about a second per 20 MB on a loaded two-core machine.
+FULL_CHECK_BYTES = 16 * 2**20
+
+#: Newest throws whose rows, and their primary-key entries, the quick check reads.
+QUICK_CHECK_TAIL = 4096
 
 _SCHEMA = (
     """
@@ -363,6 +381,37 @@ def _open_error(path: str, exc: sqlite3.DatabaseError) -> StoreError:
     return StoreError(f"{path!r} is not a bothrow throw log (corrupt or not SQLite: {text})")
 
 
+def _left_by_a_crash(path: str) -> bool:
+    """Whether the log's previous writer did not close cleanly.
+
+    SQLite removes the write-ahead log when the last connection closes; a non-empty one left
+    while no learner holds a run's lease (a lock file beside the store, see :class:`_RunLease`)
+    is a writer's that was killed, or a machine's that lost power.
+    """
+    import fcntl
+    import glob
+
+    try:
+        if os.path.getsize(path + "-wal") == 0:
+            return False
+    except OSError:
+        return False
+    for lock in glob.glob(glob.escape(path) + "-run*.lock"):
+        try:
+            fd = os.open(lock, os.O_RDONLY | os.O_CLOEXEC)
+        except OSError:
+            continue
+        try:
+            fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return False  # a live learner: the log is its, and in use
+        except OSError:
+            pass
+        finally:
+            os.close(fd)  # also drops the probe's shared lock
+    return True
+
+
 class _RunLease:
     """An exclusive lease on one run: a ``flock`` on a lock file beside the store.
 
@@ -384,7 +433,15 @@ class _RunLease:
                 f"{exc.strerror or exc}"
             ) from exc
         try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            # A few short tries: a probe of _left_by_a_crash holds it for microseconds.
+            for delay in (0.005, 0.02, 0.0):
+                try:
+                    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                    break
+                except BlockingIOError:
+                    if not delay:
+                        raise
+                    time.sleep(delay)
         except BlockingIOError:
             holder = _lease_holder(fd)
             os.close(fd)
@@ -455,6 +512,16 @@ class Store:
             created, migrated or written, and a writer in another process (``bothrow learn``)
             goes on committing while this handle reads (a WAL reader never blocks it). A log of
             an older schema reads its missing columns as None.
+        check: The integrity check of an existing log on opening (a read-only handle makes
+            none: it writes nothing, and a damaged page fails its read). ``"full"``: SQLite's
+            ``PRAGMA quick_check``, every page of the file (about 15 s at a million throws).
+            ``"quick"``: bounded work whatever the log's length: the file header, the schema
+            and ``meta``, ``quick_check`` of every table but ``throws``, and the newest
+            :data:`QUICK_CHECK_TAIL` throws read in full, each found again through the primary
+            key (the pages written last, where a lost write lands). ``"auto"`` (default):
+            ``"full"`` for a log of at most :data:`FULL_CHECK_BYTES`, or when the previous
+            writer did not close cleanly (a non-empty write-ahead log is left while no learner
+            holds a run's lease), else ``"quick"``. :attr:`checked` says which ran.
 
     Raises:
         StoreError: If the file is not a bothrow log (corrupt, foreign, or a newer schema), or
@@ -468,16 +535,30 @@ class Store:
         synchronous: str = "FULL",
         *,
         read_only: bool = False,
+        check: str = "auto",
     ) -> None:
         if synchronous.upper() not in ("FULL", "NORMAL", "EXTRA"):
             raise InvalidInput(f"synchronous={synchronous!r} is not FULL, NORMAL or EXTRA")
+        if check not in CHECKS:
+            raise InvalidInput(f"check={check!r} is not one of {', '.join(CHECKS)}")
         self.path = str(path)
         self.read_only = bool(read_only)
         self._columns: str | None = None
         self._leases: dict[int, _RunLease] = {}
+        #: The check made on opening: ``"full"``, ``"quick"`` or ``"none"`` (a new log, or a
+        #: read-only handle).
+        self.checked = "none"
         if self.read_only:
             self._open_read_only(space)
             return
+        self._check = check
+        if check == "auto" and self.path != ":memory:":
+            p = Path(self.path)
+            small = not p.is_file() or p.stat().st_size <= FULL_CHECK_BYTES
+            crashed = not small and _left_by_a_crash(self.path)
+            if crashed:
+                log.info("%s: the previous writer did not close cleanly: full check", self.path)
+            self._check = "full" if small or crashed else "quick"
         if self.path != ":memory:":
             p = Path(self.path)
             if p.is_dir():
@@ -560,10 +641,6 @@ class Store:
                 + "');COMMIT;"
             )
             return
-        # A reader skips the O(file) check: it writes nothing, and a damaged page fails its read.
-        check = "ok" if self.read_only else self._db.execute("PRAGMA quick_check").fetchone()[0]
-        if check != "ok":
-            raise StoreError(f"the throw log {self.path!r} is corrupt: {check}")
         if "meta" not in tables:
             raise StoreError(
                 f"{self.path!r} is an SQLite database but not a bothrow throw log "
@@ -586,8 +663,80 @@ class Store:
         missing = {"runs", "throws"} - tables
         if missing:
             raise StoreError(f"{self.path!r} lacks the tables {', '.join(sorted(missing))}")
+        if not self.read_only:
+            self._integrity(tables)
         if int(version) < SCHEMA_VERSION and not self.read_only:
             self._migrate(int(version))
+
+    def _integrity(self, tables: set[str]) -> None:
+        """The check on opening (``self._check``), before anything is written."""
+        db = self._db
+        kind = "quick" if self._check == "quick" else "full"
+        try:
+            if kind == "full":
+                problems = [str(r[0]) for r in db.execute("PRAGMA quick_check")]
+            else:
+                problems = self._quick_check()
+        except sqlite3.DatabaseError as exc:
+            name = getattr(exc, "sqlite_errorname", "") or ""
+            corrupt = name.startswith(("SQLITE_CORRUPT", "SQLITE_NOTADB"))
+            if not (corrupt or "malformed" in str(exc)):
+                raise
+            problems = [str(exc)]
+        self.checked = kind
+        if problems != ["ok"]:
+            lines = [
+                line.strip()
+                for p in problems
+                for line in p.splitlines()
+                if line.strip() and not line.startswith("*** in database")
+            ]
+            more = f" (and {len(lines) - 5} more)" if len(lines) > 5 else ""
+            raise StoreError(
+                f"the throw log {self.path!r} is corrupt ({kind} check): "
+                f"{'; '.join(lines[:5])}{more}"
+            )
+
+    def _quick_check(self) -> list[str]:
+        """The bounded check (see :class:`Store`): its problems, or ``["ok"]``."""
+        db = self._db
+        problems: list[str] = []
+        small = [
+            str(r[0])
+            for r in db.execute(
+                "SELECT name FROM sqlite_schema WHERE type = 'table' AND name != 'throws'"
+            )
+        ]
+        for table in [*small, "sqlite_schema"]:
+            found = [str(r[0]) for r in db.execute(f'PRAGMA quick_check("{table}")')]
+            problems += [p for p in found if p != "ok"]
+        # The newest rows, decoded, and each found again through the primary key's index.
+        have = {r[1] for r in db.execute("PRAGMA table_info(throws)")}
+        fields = ", ".join(f for f in _THROW_FIELDS if f in have)
+        tail = db.execute(
+            f"SELECT {fields} FROM throws ORDER BY rowid DESC LIMIT ?", (QUICK_CHECK_TAIL,)
+        ).fetchall()
+        for r in tail:
+            for text in (r[4], r[5], r[8]):
+                try:
+                    json.loads(text)
+                except (TypeError, ValueError) as exc:
+                    problems.append(f"throw {r[0]}/{r[1]} holds unreadable JSON {text!r}: {exc}")
+                    break
+        index = db.execute(
+            "SELECT name FROM sqlite_schema WHERE type = 'index' AND tbl_name = 'throws' "
+            "AND name LIKE 'sqlite_autoindex_%'"
+        ).fetchone()
+        if index is not None:
+            lost = db.execute(
+                "SELECT COUNT(*) FROM (SELECT run_id, seq FROM throws ORDER BY rowid DESC "
+                f"LIMIT ?) t WHERE NOT EXISTS (SELECT 1 FROM throws u INDEXED BY {index[0]} "
+                "WHERE u.run_id = t.run_id AND u.seq = t.seq)",
+                (QUICK_CHECK_TAIL,),
+            ).fetchone()[0]
+            if lost:
+                problems.append(f"{lost} of the newest throws are missing from the primary key")
+        return problems[:5] or ["ok"]
 
     def _migrate(self, version: int) -> None:
         """Bring an older log to the current schema (one transaction; idempotent)."""
@@ -1005,48 +1154,58 @@ class Store:
 
         Args:
             run_id: The run.
-            last: Window of the recent success rate, known outcomes.
+            last: Window of the recent figures: the success rate over the last ``last`` known
+                outcomes, the sorted objects per minute over the last ``last`` throws.
 
         Returns:
-            ``success_rate_last`` (over the last ``last`` known outcomes, NaN without any),
-            ``decision_ms_p50``/``decision_ms_p99``, ``refit_s_max``, the mean ms per throw of
-            each time-split phase over the throws that logged it (``decision_ms_mean``,
-            ``robot_ms_mean``, ``detect_ms_mean``, ``commit_ms_mean``, ``refit_ms_mean``,
-            ``table_ms_mean``), ``backlog_mean``, ``backlog_max`` and ``refit_waits`` (throws
-            whose decision waited for a refit); None where no throw logged the value.
+            ``success_rate_last`` (NaN without a known outcome), ``decision_ms_p50`` and
+            ``decision_ms_p99`` (linear interpolation between order statistics, numpy's
+            default), ``refit_s_max``, the mean ms per throw of each time-split phase over the
+            throws that logged it (``decision_ms_mean``, ``robot_ms_mean``,
+            ``detect_ms_mean``, ``commit_ms_mean``, ``refit_ms_mean``, ``table_ms_mean``),
+            ``backlog_mean``, ``backlog_max``, ``refit_waits`` (throws whose decision waited
+            for a refit), ``cycle_ms_mean`` (mean cycle time over the throws whose cell
+            reported one), ``sorted_per_min`` (their successes per minute of their summed
+            cycle times: a miss costs its cycle and sorts nothing) and
+            ``sorted_per_min_last`` (the same over the last ``last`` throws); None where no
+            throw logged the value.
+
+        Raises:
+            InvalidInput: If ``last`` is not a positive integer.
         """
+        if isinstance(last, bool) or not isinstance(last, int | np.integer) or last < 1:
+            raise InvalidInput(f"last={last!r} must be a positive number of throws")
         db = self._db
+        run = int(run_id)
+        # A read-only handle on an older schema reads the columns it lacks as NULL.
+        have = {r[1] for r in db.execute("PRAGMA table_info(throws)")}
+        c = {n: (n if n in have else "NULL") for n in _THROW_FIELDS}
         r = db.execute(
-            """
-            SELECT 1e3 * AVG(decision_s), 1e3 * AVG(robot_s), 1e3 * AVG(detect_s),
-                   1e3 * AVG(commit_s), 1e3 * AVG(loop_refit_s), 1e3 * AVG(loop_table_s),
-                   AVG(backlog), MAX(backlog), SUM(loop_refit_s > 0), COUNT(loop_refit_s),
-                   MAX(refit_s), COUNT(decision_s)
+            f"""
+            SELECT 1e3 * AVG({c["decision_s"]}), 1e3 * AVG({c["robot_s"]}),
+                   1e3 * AVG({c["detect_s"]}), 1e3 * AVG({c["commit_s"]}),
+                   1e3 * AVG({c["loop_refit_s"]}), 1e3 * AVG({c["loop_table_s"]}),
+                   AVG({c["backlog"]}), MAX({c["backlog"]}), SUM({c["loop_refit_s"]} > 0),
+                   COUNT({c["loop_refit_s"]}), MAX(refit_s), COUNT(decision_s),
+                   AVG({c["cycle_s"]}), SUM({c["cycle_s"]}),
+                   SUM(outcome = 1 AND {c["cycle_s"]} IS NOT NULL)
             FROM throws WHERE run_id = ?
             """,
-            (int(run_id),),
+            (run,),
         ).fetchone()
         recent = db.execute(
             "SELECT AVG(outcome) FROM (SELECT outcome FROM throws WHERE run_id = ? "
             "AND outcome != -1 ORDER BY seq DESC LIMIT ?)",
-            (int(run_id), int(last)),
+            (run, int(last)),
         ).fetchone()[0]
-        p50 = p99 = None
-        if r[11]:
-            # One ordered pass over the column: SQLite sorts faster than Python builds a list.
-            k50, k99 = (int(round(q * (r[11] - 1))) for q in (0.5, 0.99))
-            cur = db.execute(
-                "SELECT decision_s FROM throws WHERE run_id = ? AND decision_s IS NOT NULL "
-                "ORDER BY decision_s LIMIT -1 OFFSET ?",
-                (int(run_id), k50),
-            )
-            p50 = 1e3 * float(cur.fetchone()[0])
-            cur = db.execute(
-                "SELECT decision_s FROM throws WHERE run_id = ? AND decision_s IS NOT NULL "
-                "ORDER BY decision_s DESC LIMIT 1 OFFSET ?",
-                (int(run_id), int(r[11]) - 1 - k99),
-            )
-            p99 = 1e3 * float(cur.fetchone()[0])
+        tail = db.execute(
+            "SELECT SUM(cycle_s), SUM(outcome = 1) FROM (SELECT outcome, "
+            f"{c['cycle_s']} AS cycle_s FROM throws WHERE run_id = ? ORDER BY seq DESC "
+            "LIMIT ?) WHERE cycle_s IS NOT NULL",
+            (run, int(last)),
+        ).fetchone()
+        n = int(r[11])
+        p50, p99 = (None if not n else 1e3 * self._decision_percentile(run, n, q) for q in (50, 99))
         names = ("decision", "robot", "detect", "commit", "refit", "table")
         out: dict[str, Any] = {f"{n}_ms_mean": r[i] for i, n in enumerate(names)}
         out.update(
@@ -1057,8 +1216,33 @@ class Store:
             backlog_mean=r[6],
             backlog_max=r[7],
             refit_waits=int(r[8]) if r[9] else None,
+            cycle_ms_mean=None if r[12] is None else 1e3 * float(r[12]),
+            sorted_per_min=None if r[13] is None else 60.0 * int(r[14]) / float(r[13]),
+            sorted_per_min_last=None if tail[0] is None else 60.0 * int(tail[1]) / tail[0],
         )
         return out
+
+    def _decision_percentile(self, run_id: int, n: int, percent: float) -> float:
+        """The ``percent`` percentile of a run's ``n`` logged decision times, s.
+
+        Numpy's default (linear interpolation between the order statistics around
+        ``(n - 1) * percent / 100``), from the two order statistics SQLite selects with a
+        bounded sort, from whichever end of the order is nearer.
+        """
+        h = (n - 1) * (percent / 100)
+        lo = math.floor(h)
+        hi = min(lo + 1, n - 1)
+        t = h - lo
+        base = "SELECT decision_s FROM throws WHERE run_id = ? AND decision_s IS NOT NULL "
+        if lo < n // 2:
+            sql, offset = base + "ORDER BY decision_s LIMIT ? OFFSET ?", lo
+        else:
+            sql, offset = base + "ORDER BY decision_s DESC LIMIT ? OFFSET ?", n - 1 - hi
+        rows = [float(v[0]) for v in self._db.execute(sql, (run_id, hi - lo + 1, offset))]
+        a, b = (rows[0], rows[-1]) if lo < n // 2 else (rows[-1], rows[0])
+        # numpy's _lerp: the same rounding as np.percentile.
+        d = b - a
+        return b - d * (1 - t) if t >= 0.5 else a + d * t
 
     def arrays(self, run_id: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """A run's contexts (``n x d_s``), actions (``n x d_a``) and outcome codes (``n``)."""

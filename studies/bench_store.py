@@ -47,6 +47,7 @@ def fill(path: Path, throws: int, batch: int, seed: int = 0) -> float:
             y = np.where(rng.random(n) < 0.95, 1, 0)
             y[rng.random(n) < 0.01] = -1
             p = rng.uniform(0.5, 1.0, n)
+            cycle = rng.uniform(0.9, 1.1, n)
             recs = [
                 ThrowRecord(
                     run_id=run,
@@ -72,6 +73,7 @@ def fill(path: Path, throws: int, batch: int, seed: int = 0) -> float:
                     loop_refit_s=0.0,
                     loop_table_s=0.0,
                     backlog=1,
+                    cycle_s=float(cycle[i]),
                 )
                 for i in range(n)
             ]

@@ -52,8 +52,12 @@ def add_preset_argument(parser: Any, default: str) -> None:
     )
 
 
-def existing_store(path: str) -> Any:
+def existing_store(path: str, check: str = "auto") -> Any:
     """Open the throw log at ``path`` for a command that reads it: never create one.
+
+    Args:
+        path: The throw log.
+        check: Its integrity check on opening (:class:`~bothrow.store.Store`'s ``check``).
 
     Raises:
         StoreError: When there is no file at ``path``.
@@ -64,4 +68,4 @@ def existing_store(path: str) -> Any:
     if path != ":memory:" and not Path(path).is_file():
         what = "is a folder, not a throw log" if Path(path).is_dir() else "does not exist"
         raise StoreError(f"no throw log at {path!r}: the file {what}")
-    return Store(path)
+    return Store(path, check=check)

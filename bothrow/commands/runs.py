@@ -35,8 +35,21 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="List the runs of a throw log with their figures; export and import CSV.",
     )
     p.add_argument("--store", default="throws.db", help="throw log (SQLite file)")
-    p.add_argument("--last", type=int, default=100, help="window of the recent success rate")
+    p.add_argument(
+        "--last",
+        type=int,
+        default=100,
+        help="window of the recent figures: success rate over the last LAST known outcomes, "
+        "sorted/min over the last LAST throws (default 100)",
+    )
     p.add_argument("--json", action="store_true", help="print the figures as JSON")
+    p.add_argument(
+        "--check",
+        action="store_true",
+        help="check the whole file on opening (PRAGMA quick_check; about 15 s at a million "
+        "throws); by default a log over 16 MiB gets a bounded check unless its last writer "
+        "did not close cleanly",
+    )
 
     p.add_argument(
         "--export",
@@ -65,41 +78,13 @@ SPLIT = (
 )
 
 
-def _split(recs: list[Any]) -> dict[str, Any]:
-    """Mean ms per throw of each phase over the throws that logged it, and the backlog."""
-    out: dict[str, Any] = {}
-    for name, attr in SPLIT:
-        values = [getattr(r, attr) for r in recs if getattr(r, attr) is not None]
-        out[f"{name}_ms_mean"] = 1e3 * sum(values) / len(values) if values else None
-    backlog = [r.backlog for r in recs if r.backlog is not None]
-    waited = [r.loop_refit_s for r in recs if r.loop_refit_s is not None]
-    out["backlog_mean"] = sum(backlog) / len(backlog) if backlog else None
-    out["backlog_max"] = max(backlog) if backlog else None
-    out["refit_waits"] = sum(v > 0 for v in waited) if waited else None
-    return out
-
-
-def _cycle(recs: list[Any], last: int) -> dict[str, Any]:
-    """Mean cycle time (ms) and sorted objects per minute, over the run and its last throws."""
-
-    def rate(rs: list[Any]) -> float | None:
-        timed = [r for r in rs if r.cycle_s is not None]
-        total = sum(r.cycle_s for r in timed)
-        return 60.0 * sum(r.outcome == 1 for r in timed) / total if timed else None
-
-    cycles = [r.cycle_s for r in recs if r.cycle_s is not None]
-    return {
-        "cycle_ms_mean": 1e3 * sum(cycles) / len(cycles) if cycles else None,
-        "sorted_per_min": rate(recs),
-        f"sorted_per_min_last_{last}": rate(recs[-last:]),
-    }
-
-
 def run_figures(store: Any, info: Any, last: int = 100) -> dict[str, Any]:
     """Figures of one run: counts, success rates (all and last ``last``), timings.
 
-    The time split (``*_ms_mean``: mean ms per throw of each phase, over the throws that logged
-    it; ``backlog_mean``/``backlog_max``; ``refit_waits``, the throws whose decision waited for
+    Every figure is computed in the database (:meth:`~bothrow.store.Store.figures`), so a
+    run of a million throws is listed in a fraction of a second. The time split
+    (``*_ms_mean``: mean ms per throw of each phase, over the throws that logged it;
+    ``backlog_mean``/``backlog_max``; ``refit_waits``, the throws whose decision waited for
     a refit) is None for a run logged before the time split existed; the cycle figures
     (``cycle_ms_mean``, ``sorted_per_min`` and its ``last`` window: successes per minute of
     cycle time over the throws that logged one) are None for a run logged without cycle times.
@@ -107,22 +92,10 @@ def run_figures(store: Any, info: Any, last: int = 100) -> dict[str, Any]:
     Args:
         store: An open :class:`~bothrow.store.Store`.
         info: The run's :class:`~bothrow.store.RunInfo`.
-        last: Window of the recent success rate.
+        last: Window of the recent figures.
     """
-    recs = store.throws(info.id)
+    f = store.figures(info.id, last)
     changes = store.detections(info.id)
-    known = [r.outcome for r in recs if r.outcome != -1]
-    recent = known[-last:]
-    decisions = [r.decision_s for r in recs if r.decision_s is not None]
-    refits = [r.refit_s for r in recs if r.refit_s is not None]
-
-    def q(values: list[float], p: float) -> float | None:
-        if not values:
-            return None
-        import numpy as np
-
-        return float(np.percentile(values, p))
-
     return {
         "run": info.id,
         "started": datetime.fromtimestamp(info.started_at, tz=timezone.utc).isoformat(
@@ -136,12 +109,17 @@ def run_figures(store: Any, info: Any, last: int = 100) -> dict[str, Any]:
         "unknown": info.unknown,
         "last_seq": info.last_seq,
         "success_rate": info.success_rate,
-        f"success_rate_last_{last}": (sum(recent) / len(recent)) if recent else math.nan,
-        "decision_ms_p50": None if not decisions else 1e3 * (q(decisions, 50) or 0.0),
-        "decision_ms_p99": None if not decisions else 1e3 * (q(decisions, 99) or 0.0),
-        "refit_s_max": max(refits) if refits else None,
-        **_split(recs),
-        **_cycle(recs, last),
+        f"success_rate_last_{last}": f["success_rate_last"],
+        "decision_ms_p50": f["decision_ms_p50"],
+        "decision_ms_p99": f["decision_ms_p99"],
+        "refit_s_max": f["refit_s_max"],
+        **{f"{name}_ms_mean": f[f"{name}_ms_mean"] for name, _ in SPLIT},
+        "backlog_mean": f["backlog_mean"],
+        "backlog_max": f["backlog_max"],
+        "refit_waits": f["refit_waits"],
+        "cycle_ms_mean": f["cycle_ms_mean"],
+        "sorted_per_min": f["sorted_per_min"],
+        f"sorted_per_min_last_{last}": f["sorted_per_min_last"],
         "changes": len(changes),
         "last_change": changes[-1] if changes else None,
         "code_version": info.code_version,
@@ -177,7 +155,11 @@ def _run(args: argparse.Namespace) -> int:
         return _import(args)
     from bothrow.commands._common import existing_store
 
-    with existing_store(args.store) as store:
+    if args.last < 1:
+        from bothrow.errors import InvalidInput
+
+        raise InvalidInput(f"--last {args.last} must be a positive number of throws")
+    with existing_store(args.store, check="full" if args.check else "auto") as store:
         if args.export:
             run, path = args.export
             if not run.isdigit():

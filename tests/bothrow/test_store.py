@@ -154,9 +154,102 @@ def test_corrupt_database_is_refused(db):
     for i in range(2 * page, len(data) - page, 7):  # scribble over the b-tree pages
         data[i] = 0xA5
     db.write_bytes(bytes(data))
-    with pytest.raises(StoreError, match="corrupt|not a bothrow"):
-        st = Store(db)
-        st.throws(run)
+    with pytest.raises(StoreError, match=r"throws.db' is corrupt \(full check\): Page \d+: "):
+        Store(db)  # a small log: checked in full on every open
+    with pytest.raises(StoreError, match=r"throws.db' is corrupt \(quick check\): "):
+        Store(db, check="quick")
+    with pytest.raises(StoreError, match="is corrupt"):
+        Store(db, check="full")
+
+
+def _corrupt_pages(db, pages):
+    """Scribble over the given pages (0-based) of a checkpointed log's file."""
+    con = sqlite3.connect(db)
+    con.execute("PRAGMA wal_checkpoint(TRUNCATE)")
+    con.close()
+    data = bytearray(db.read_bytes())
+    page = 4096
+    for p in pages:
+        for i in range(p * page + 8, (p + 1) * page, 7):
+            data[i] = 0xA5
+    db.write_bytes(bytes(data))
+    return len(data) // page
+
+
+def _log_of(db, n):
+    with Store(db, space=paper_space()) as st:
+        run = st.start_run({})
+        st.record_many([_rec(run, i, outcome=i % 2, details={"n": i}) for i in range(1, n + 1)])
+    return run
+
+
+def test_the_quick_check_finds_a_damaged_tail_and_the_full_check_an_old_page(db, monkeypatch):
+    import bothrow.store as store_module
+
+    monkeypatch.setattr(store_module, "QUICK_CHECK_TAIL", 100)
+    _log_of(db, 3000)
+    clean = db.read_bytes()
+    with Store(db, check="quick") as st:
+        assert st.checked == "quick"
+    pages = _corrupt_pages(db, [])
+    _corrupt_pages(db, [pages - 1])  # the newest rows: where a lost write lands
+    with pytest.raises(StoreError, match=r"is corrupt \(quick check\): .*malformed"):
+        Store(db, check="quick")
+    db.write_bytes(clean)
+    _corrupt_pages(db, [pages // 2])  # an old page: beyond a bounded check, not a full one
+    with Store(db, check="quick") as st:
+        assert st.checked == "quick"
+    with pytest.raises(StoreError, match=r"is corrupt \(full check\): On tree page \d+ cell"):
+        Store(db, check="full")
+    with pytest.raises(InvalidInput, match="check='some'"):
+        Store(db, check="some")
+
+
+_CRASHED_WRITER = """
+import os, sys
+from bothrow.space import paper_space
+from bothrow.store import Store, ThrowRecord
+st = Store(sys.argv[1], space=paper_space())
+run = st.start_run({})
+st.record(ThrowRecord(run, 1, 0.0, 0.5, (0.1,), (0.08, 0.07, 0.06), 1))
+os._exit(0)  # killed: the write-ahead log stays behind
+"""
+
+
+def test_auto_checks_fully_a_small_log_or_one_whose_writer_did_not_close(db, monkeypatch):
+    import bothrow.store as store_module
+
+    subprocess.run([sys.executable, "-c", _CRASHED_WRITER, str(db)], check=True)
+    assert os.path.getsize(f"{db}-wal") > 0
+    with Store(db) as st:
+        assert st.checked == "full"  # small
+    monkeypatch.setattr(store_module, "FULL_CHECK_BYTES", 0)  # every log is "large" now
+    with Store(db) as st:
+        assert st.checked == "quick"  # the previous writer (above) closed cleanly
+    assert not os.path.exists(f"{db}-wal")
+    subprocess.run([sys.executable, "-c", _CRASHED_WRITER, str(db)], check=True)
+    with Store(db) as st:
+        assert st.checked == "full"  # left by a crash
+        assert st.n_throws(2) == 1
+    # A live learner's log: its write-ahead log is in use, not left behind.
+    p = subprocess.Popen(
+        [sys.executable, "-c", _HOLDER, str(db), "1"],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert p.stdout.readline() == "leased\n"
+        with Store(db) as st:
+            st.record(_rec(1, 2))
+        assert os.path.getsize(f"{db}-wal") > 0
+        with Store(db) as st:
+            assert st.checked == "quick"
+    finally:
+        p.kill()
+        p.wait()
+        p.stdin.close()
+        p.stdout.close()
 
 
 def _other_space():
@@ -609,6 +702,13 @@ def test_a_bad_cycle_time_is_refused_and_nothing_is_stored(db, bad):
         assert st.n_throws(run) == 0
 
 
+def _sorted_per_min(recs):
+    """Successes per minute of cycle time over the throws with one (None without any)."""
+    timed = [r for r in recs if r.cycle_s is not None]
+    total = sum(r.cycle_s for r in timed)
+    return 60.0 * sum(r.outcome == 1 for r in timed) / total if timed else None
+
+
 def test_figures_computed_in_the_database_match_the_throws(tmp_path):
     rng = np.random.default_rng(4)
     with Store(tmp_path / "f.db", space=paper_space()) as st:
@@ -627,6 +727,8 @@ def test_figures_computed_in_the_database_match_the_throws(tmp_path):
                     commit_s=float(rng.uniform(0.001, 0.002)) if timed else None,
                     loop_refit_s=float(rng.choice([0.0, 0.2])) if timed else None,
                     backlog=int(rng.integers(0, 9)) if timed else None,
+                    # a robot that reports cycle times for some throws only (protocol 1 and 2)
+                    cycle_s=float(rng.uniform(0.6, 1.4)) if seq % 3 else None,
                 )
             )
         st.record_many(recs)
@@ -634,8 +736,13 @@ def test_figures_computed_in_the_database_match_the_throws(tmp_path):
     known = [r.outcome for r in recs if r.outcome != -1][-50:]
     assert f["success_rate_last"] == pytest.approx(sum(known) / len(known))
     dec = [r.decision_s for r in recs]
-    assert f["decision_ms_p50"] == pytest.approx(1e3 * np.percentile(dec, 50, method="nearest"))
-    assert f["decision_ms_p99"] == pytest.approx(1e3 * np.percentile(dec, 99, method="nearest"))
+    assert f["decision_ms_p50"] == pytest.approx(1e3 * np.percentile(dec, 50), rel=1e-12)
+    assert f["decision_ms_p99"] == pytest.approx(1e3 * np.percentile(dec, 99), rel=1e-12)
+    cycles = [r.cycle_s for r in recs if r.cycle_s is not None]
+    assert f["cycle_ms_mean"] == pytest.approx(1e3 * np.mean(cycles), rel=1e-12)
+    assert f["sorted_per_min"] == pytest.approx(_sorted_per_min(recs), rel=1e-12)
+    assert f["sorted_per_min_last"] == pytest.approx(_sorted_per_min(recs[-50:]), rel=1e-12)
+    assert f["sorted_per_min"] != f["sorted_per_min_last"]
     assert f["decision_ms_mean"] == pytest.approx(1e3 * np.mean(dec))
     assert f["commit_ms_mean"] == pytest.approx(1e3 * np.mean([r.commit_s for r in recs[20:]]))
     assert f["robot_ms_mean"] == pytest.approx(500.0) and f["detect_ms_mean"] is None
@@ -650,3 +757,35 @@ def test_figures_of_an_empty_run(tmp_path):
         f = st.figures(st.start_run({}))
     assert np.isnan(f["success_rate_last"]) and f["decision_ms_p50"] is None
     assert f["refit_waits"] is None and f["backlog_max"] is None
+    assert f["cycle_ms_mean"] is None and f["sorted_per_min"] is None
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 10, 101, 1000])
+def test_decision_percentiles_match_numpy_at_every_size(tmp_path, n):
+    rng = np.random.default_rng(n)
+    dec = rng.lognormal(-7.0, 1.0, n)
+    dec[rng.random(n) < 0.2] = dec[0]  # ties
+    with Store(tmp_path / "p.db", space=paper_space()) as st:
+        run = st.start_run({})
+        st.record_many([_rec(run, i + 1, decision_s=float(d)) for i, d in enumerate(dec)])
+        st.record(_rec(run, n + 1))  # a throw without a decision time is left out
+        f = st.figures(run)
+    assert f["decision_ms_p50"] == pytest.approx(1e3 * np.percentile(dec, 50), rel=1e-12)
+    assert f["decision_ms_p99"] == pytest.approx(1e3 * np.percentile(dec, 99), rel=1e-12)
+
+
+def test_figures_of_a_log_without_cycle_times(tmp_path):
+    db = tmp_path / "n.db"
+    with Store(db, space=paper_space()) as st:
+        run = st.start_run({})
+        _fill(st, run, 30)
+        f = st.figures(run, last=10)
+        with pytest.raises(InvalidInput, match="last=0"):
+            st.figures(run, last=0)
+    assert f["cycle_ms_mean"] is None
+    assert f["sorted_per_min"] is None and f["sorted_per_min_last"] is None
+    _as_schema_2(db)  # a read-only handle reads an old log's missing column as NULL
+    with Store(db, read_only=True) as st:
+        old = st.figures(run, last=10)
+    assert old["sorted_per_min_last"] is None
+    assert old["decision_ms_p99"] == pytest.approx(f["decision_ms_p99"])

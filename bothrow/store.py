@@ -37,9 +37,18 @@ Tables (schema version :data:`SCHEMA_VERSION`):
     or ``none``) and ``evidence`` (JSON: the test's statistic and threshold, throws, misses and
     the misses the model expected).
 
-A log of an older schema is migrated when it is opened, in one transaction: the missing columns
-are added (its throws keep NULL in them, so an old log shows no timings and no cycle times
-rather than wrong ones), and a log before schema 4 gets the ``detections`` table.
+``run_totals`` (schema 5)
+    Each run's totals, kept by triggers in the transaction of every throw, so a run's figures
+    (:meth:`Store.figures`) never read all its throws: counts, ``last_seq``/``last_at``, the
+    count ``n_X`` and sum ``sum_X`` of each logged time (``decision``, ``robot``, ``detect``,
+    ``commit``, ``loop_refit``, ``loop_table``, ``backlog``, ``cycle``), ``max_backlog``,
+    ``max_refit``, ``refit_waits`` and ``cycle_successes``. The index ``throws_decision``
+    orders each run's decision times, for its percentiles.
+
+A log of an older schema is migrated when a writer opens it, in one transaction: the missing
+columns are added (its throws keep NULL in them, so an old log shows no timings and no cycle
+times rather than wrong ones), a log before schema 4 gets the ``detections`` table and one
+before schema 5 its ``run_totals``, computed from its throws.
 
 A store holds runs of one :class:`~bothrow.space.Space`: opening it for another space, opening a
 file that is not a bothrow log, or importing a malformed CSV raises :class:`StoreError` (or
@@ -87,7 +96,7 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 #: Version of the database layout; a store written by a newer layout is refused.
-SCHEMA_VERSION = 4
+SCHEMA_VERSION = 5
 
 _APPLICATION = "bothrow"
 
@@ -95,7 +104,7 @@ _APPLICATION = "bothrow"
 CHECKS = ("auto", "full", "quick")
 
 #: Largest log that ``check="auto"`` checks in full on every open: SQLite's ``quick_check``
-#: reads every page, about a second per 20 MB on a loaded two-core machine.
+#: reads every page (0.4 s of CPU for 29 MB, 2 s for 290 MB, on the project's machine).
 FULL_CHECK_BYTES = 16 * 2**20
 
 #: Newest throws whose rows, and their primary-key entries, the quick check reads.
@@ -156,6 +165,81 @@ CREATE TABLE IF NOT EXISTS detections (
 )
 
 _DETECTIONS_TABLE = _SCHEMA[_SCHEMA.index("CREATE TABLE IF NOT EXISTS detections") :]
+
+#: Each run's totals (schema 5), kept by triggers in every transaction that writes throws, so
+#: the figures of ``bothrow runs`` cost the same at a million throws as at ten: counts, the sum
+#: and count of every logged time (``n_X``/``sum_X``), the largest backlog and refit.
+_TOTALS: tuple[tuple[str, str], ...] = (
+    ("decision", "decision_s"),
+    ("robot", "robot_s"),
+    ("detect", "detect_s"),
+    ("commit", "commit_s"),
+    ("loop_refit", "loop_refit_s"),
+    ("loop_table", "loop_table_s"),
+    ("backlog", "backlog"),
+    ("cycle", "cycle_s"),
+)
+
+
+def _max_of(column: str, value: str) -> str:
+    return (
+        f"{column} = CASE WHEN {value} IS NULL THEN {column} WHEN {column} IS NULL "
+        f"OR {value} > {column} THEN {value} ELSE {column} END"
+    )
+
+
+_TOTALS_SCHEMA = (
+    "CREATE TABLE IF NOT EXISTS run_totals (run_id INTEGER PRIMARY KEY REFERENCES runs(id), "
+    "throws INTEGER NOT NULL DEFAULT 0, successes INTEGER NOT NULL DEFAULT 0, "
+    "failures INTEGER NOT NULL DEFAULT 0, unknown INTEGER NOT NULL DEFAULT 0, "
+    "last_seq INTEGER NOT NULL DEFAULT 0, last_at REAL, "
+    + "".join(
+        f"n_{n} INTEGER NOT NULL DEFAULT 0, sum_{n} {'INTEGER' if n == 'backlog' else 'REAL'} "
+        "NOT NULL DEFAULT 0, "
+        for n, _ in _TOTALS
+    )
+    + "max_backlog INTEGER, max_refit REAL, refit_waits INTEGER NOT NULL DEFAULT 0, "
+    "cycle_successes INTEGER NOT NULL DEFAULT 0);\n"
+    "CREATE TRIGGER IF NOT EXISTS throws_totals_insert AFTER INSERT ON throws BEGIN "
+    "INSERT OR IGNORE INTO run_totals (run_id) VALUES (NEW.run_id); "
+    "UPDATE run_totals SET throws = throws + 1, successes = successes + (NEW.outcome = 1), "
+    "failures = failures + (NEW.outcome = 0), unknown = unknown + (NEW.outcome = -1), "
+    "last_seq = MAX(last_seq, NEW.seq), "
+    + _max_of("last_at", "NEW.finished_at")
+    + ", "
+    + "".join(
+        f"n_{n} = n_{n} + (NEW.{c} IS NOT NULL), sum_{n} = sum_{n} + COALESCE(NEW.{c}, 0), "
+        for n, c in _TOTALS
+    )
+    + _max_of("max_backlog", "NEW.backlog")
+    + ", "
+    + _max_of("max_refit", "NEW.refit_s")
+    + ", refit_waits = refit_waits + COALESCE(NEW.loop_refit_s > 0, 0), "
+    "cycle_successes = cycle_successes + (NEW.outcome = 1 AND NEW.cycle_s IS NOT NULL) "
+    "WHERE run_id = NEW.run_id; END;\n"
+    "CREATE TRIGGER IF NOT EXISTS throws_totals_commit AFTER UPDATE OF commit_s ON throws BEGIN "
+    "UPDATE run_totals SET n_commit = n_commit + (NEW.commit_s IS NOT NULL) "
+    "- (OLD.commit_s IS NOT NULL), "
+    "sum_commit = sum_commit + COALESCE(NEW.commit_s, 0) - COALESCE(OLD.commit_s, 0) "
+    "WHERE run_id = NEW.run_id; END;\n"
+)
+
+#: Each run's totals recomputed from its throws (a migration to schema 5).
+_TOTALS_FILL = (
+    "INSERT OR REPLACE INTO run_totals SELECT run_id, COUNT(*), SUM(outcome = 1), "
+    "SUM(outcome = 0), SUM(outcome = -1), MAX(seq), MAX(finished_at), "
+    + "".join(f"COUNT({c}), COALESCE(SUM({c}), 0), " for _, c in _TOTALS)
+    + "MAX(backlog), MAX(refit_s), COALESCE(SUM(loop_refit_s > 0), 0), "
+    "SUM(outcome = 1 AND cycle_s IS NOT NULL) FROM throws GROUP BY run_id"
+)
+
+#: The decision times of each run in order, so its percentiles are a walk along this index
+#: rather than a sort of every throw (an index adds nothing to the data: a log without it,
+#: written by an older bothrow, gets it when a writer opens it).
+_DECISION_INDEX = (
+    "CREATE INDEX IF NOT EXISTS throws_decision ON throws (run_id, decision_s) "
+    "WHERE decision_s IS NOT NULL"
+)
 
 #: Columns added by schema 2 (the throw's time split), with their SQL types.
 _TIMING_COLUMNS = (
@@ -378,7 +462,14 @@ def _open_error(path: str, exc: sqlite3.DatabaseError) -> StoreError:
             f"cannot open the throw log {path!r} for writing ({text}): its folder must be "
             "writable (SQLite keeps the -wal and -shm files beside it)"
         )
+    if name.startswith("SQLITE_CORRUPT") or "malformed" in text:
+        return StoreError(f"the throw log {path!r} is corrupt (reading its schema: {text})")
     return StoreError(f"{path!r} is not a bothrow throw log (corrupt or not SQLite: {text})")
+
+
+def _check_last(last: Any) -> None:
+    if isinstance(last, bool) or not isinstance(last, int | np.integer) or last < 1:
+        raise InvalidInput(f"last={last!r} must be a positive number of throws")
 
 
 def _left_by_a_crash(path: str) -> bool:
@@ -514,7 +605,7 @@ class Store:
             an older schema reads its missing columns as None.
         check: The integrity check of an existing log on opening (a read-only handle makes
             none: it writes nothing, and a damaged page fails its read). ``"full"``: SQLite's
-            ``PRAGMA quick_check``, every page of the file (about 15 s at a million throws).
+            ``PRAGMA quick_check``, every page of the file (2 s of CPU at a million throws).
             ``"quick"``: bounded work whatever the log's length: the file header, the schema
             and ``meta``, ``quick_check`` of every table but ``throws``, and the newest
             :data:`QUICK_CHECK_TAIL` throws read in full, each found again through the primary
@@ -638,7 +729,11 @@ class Store:
                 + "');"
                 + "INSERT OR IGNORE INTO meta (key, value) VALUES ('schema_version', '"
                 + str(SCHEMA_VERSION)
-                + "');COMMIT;"
+                + "');"
+                + _DECISION_INDEX
+                + ";"
+                + _TOTALS_SCHEMA
+                + "COMMIT;"
             )
             return
         if "meta" not in tables:
@@ -667,6 +762,11 @@ class Store:
             self._integrity(tables)
         if int(version) < SCHEMA_VERSION and not self.read_only:
             self._migrate(int(version))
+        if not self.read_only:
+            sql = "SELECT name FROM sqlite_schema WHERE type = 'index'"
+            if "throws_decision" not in {r[0] for r in self._db.execute(sql)}:
+                with self._transaction() as db:
+                    db.execute(_DECISION_INDEX)
 
     def _integrity(self, tables: set[str]) -> None:
         """The check on opening (``self._check``), before anything is written."""
@@ -746,6 +846,9 @@ class Store:
                 if name not in have:
                     db.execute(f"ALTER TABLE throws ADD COLUMN {name} {kind}")
             db.execute(_DETECTIONS_TABLE)
+            for statement in _TOTALS_SCHEMA.strip().split(";\n"):
+                db.execute(statement)
+            db.execute(_TOTALS_FILL)
             db.execute(
                 "UPDATE meta SET value = ? WHERE key = 'schema_version'", (str(SCHEMA_VERSION),)
             )
@@ -868,33 +971,100 @@ class Store:
 
     def runs(self) -> list[RunInfo]:
         """Every run with its figures, oldest first."""
+        return [info for info, _ in self._run_rows(figures=False)]
+
+    def runs_with_figures(self, last: int = 100) -> list[tuple[RunInfo, dict[str, Any]]]:
+        """Every run with its :meth:`figures`, oldest first: one pass over the throws for all.
+
+        Raises:
+            InvalidInput: If ``last`` is not a positive integer.
+        """
+        _check_last(last)
+        return [
+            (info, self._figures(info, agg, last)) for info, agg in self._run_rows(figures=True)
+        ]
+
+    def _run_rows(
+        self, figures: bool, run_id: int | None = None
+    ) -> list[tuple[RunInfo, tuple[Any, ...]]]:
+        """Each run's :class:`RunInfo` and, with ``figures``, the aggregates of its figures.
+
+        From ``run_totals`` (schema 5); a read-only handle on an older log computes them in
+        one pass over its throws.
+        """
+        where, params = ("WHERE r.id = ?", (int(run_id),)) if run_id is not None else ("", ())
+        tables = {r[0] for r in self._db.execute("SELECT name FROM sqlite_schema")}
+        if "run_totals" in tables:
+            means = "".join(
+                f"1e3 * t.sum_{n} / t.n_{n}, " for n, _ in _TOTALS if n not in ("backlog", "cycle")
+            )
+            extra = (
+                f", {means}1.0 * t.sum_backlog / t.n_backlog, t.max_backlog, t.refit_waits, "
+                "t.n_loop_refit, t.max_refit, COALESCE(t.n_decision, 0), "
+                "CASE WHEN t.n_cycle > 0 THEN t.sum_cycle END"
+                if figures
+                else ""
+            )
+            rows = self._db.execute(
+                f"""
+                SELECT r.id, r.started_at, r.code_version, r.space, r.config,
+                       COALESCE(t.throws, 0), COALESCE(t.successes, 0),
+                       COALESCE(t.failures, 0), COALESCE(t.unknown, 0),
+                       COALESCE(t.last_seq, 0), t.last_at, t.sum_cycle / t.n_cycle,
+                       COALESCE(t.n_cycle, 0), COALESCE(t.cycle_successes, 0){extra}
+                FROM runs r LEFT JOIN run_totals t ON t.run_id = r.id {where} ORDER BY r.id
+                """,
+                params,
+            ).fetchall()
+            return self._run_infos(rows)
+        # A read-only handle on an older schema reads the columns it lacks as NULL.
+        have = {r[1] for r in self._db.execute("PRAGMA table_info(throws)")}
+        c = {n: (f"t.{n}" if n in have else "NULL") for n in _THROW_FIELDS}
+        extra = (
+            f""",
+            1e3 * AVG({c["decision_s"]}), 1e3 * AVG({c["robot_s"]}), 1e3 * AVG({c["detect_s"]}),
+            1e3 * AVG({c["commit_s"]}), 1e3 * AVG({c["loop_refit_s"]}),
+            1e3 * AVG({c["loop_table_s"]}), AVG({c["backlog"]}), MAX({c["backlog"]}),
+            SUM({c["loop_refit_s"]} > 0), COUNT({c["loop_refit_s"]}), MAX(t.refit_s),
+            COUNT(t.decision_s), SUM({c["cycle_s"]})"""
+            if figures
+            else ""
+        )
         rows = self._db.execute(
-            """
+            f"""
             SELECT r.id, r.started_at, r.code_version, r.space, r.config,
                    COUNT(t.seq), COALESCE(SUM(t.outcome = 1), 0), COALESCE(SUM(t.outcome = 0), 0),
                    COALESCE(SUM(t.outcome = -1), 0), COALESCE(MAX(t.seq), 0), MAX(t.finished_at),
-                   AVG(t.cycle_s), COUNT(t.cycle_s),
-                   COALESCE(SUM(t.outcome = 1 AND t.cycle_s IS NOT NULL), 0)
-            FROM runs r LEFT JOIN throws t ON t.run_id = r.id
+                   AVG({c["cycle_s"]}), COUNT({c["cycle_s"]}),
+                   COALESCE(SUM(t.outcome = 1 AND {c["cycle_s"]} IS NOT NULL), 0){extra}
+            FROM runs r LEFT JOIN throws t ON t.run_id = r.id {where}
             GROUP BY r.id ORDER BY r.id
-            """
+            """,
+            params,
         ).fetchall()
+        return self._run_infos(rows)
+
+    @staticmethod
+    def _run_infos(rows: list[Any]) -> list[tuple[RunInfo, tuple[Any, ...]]]:
         return [
-            RunInfo(
-                id=int(r[0]),
-                started_at=float(r[1]),
-                code_version=str(r[2]),
-                space=Space.from_description(json.loads(r[3])),
-                config=json.loads(r[4]),
-                throws=int(r[5]),
-                successes=int(r[6]),
-                failures=int(r[7]),
-                unknown=int(r[8]),
-                last_seq=int(r[9]),
-                last_at=None if r[10] is None else float(r[10]),
-                cycle_s=None if r[11] is None else float(r[11]),
-                cycle_known=int(r[12]),
-                cycle_successes=int(r[13]),
+            (
+                RunInfo(
+                    id=int(r[0]),
+                    started_at=float(r[1]),
+                    code_version=str(r[2]),
+                    space=Space.from_description(json.loads(r[3])),
+                    config=json.loads(r[4]),
+                    throws=int(r[5]),
+                    successes=int(r[6]),
+                    failures=int(r[7]),
+                    unknown=int(r[8]),
+                    last_seq=int(r[9]),
+                    last_at=None if r[10] is None else float(r[10]),
+                    cycle_s=None if r[11] is None else float(r[11]),
+                    cycle_known=int(r[12]),
+                    cycle_successes=int(r[13]),
+                ),
+                tuple(r[14:]),
             )
             for r in rows
         ]
@@ -1172,27 +1342,20 @@ class Store:
 
         Raises:
             InvalidInput: If ``last`` is not a positive integer.
+            StoreError: If there is no such run.
         """
-        if isinstance(last, bool) or not isinstance(last, int | np.integer) or last < 1:
-            raise InvalidInput(f"last={last!r} must be a positive number of throws")
+        _check_last(last)
+        rows = self._run_rows(figures=True, run_id=run_id)
+        if not rows:
+            raise StoreError(f"run {run_id!r} is not in {self.path!r}")
+        return self._figures(*rows[0], last)
+
+    def _figures(self, info: RunInfo, r: tuple[Any, ...], last: int) -> dict[str, Any]:
+        """:meth:`figures` from the run's aggregates (:meth:`_run_rows`)."""
         db = self._db
-        run = int(run_id)
-        # A read-only handle on an older schema reads the columns it lacks as NULL.
-        have = {r[1] for r in db.execute("PRAGMA table_info(throws)")}
-        c = {n: (n if n in have else "NULL") for n in _THROW_FIELDS}
-        r = db.execute(
-            f"""
-            SELECT 1e3 * AVG({c["decision_s"]}), 1e3 * AVG({c["robot_s"]}),
-                   1e3 * AVG({c["detect_s"]}), 1e3 * AVG({c["commit_s"]}),
-                   1e3 * AVG({c["loop_refit_s"]}), 1e3 * AVG({c["loop_table_s"]}),
-                   AVG({c["backlog"]}), MAX({c["backlog"]}), SUM({c["loop_refit_s"]} > 0),
-                   COUNT({c["loop_refit_s"]}), MAX(refit_s), COUNT(decision_s),
-                   AVG({c["cycle_s"]}), SUM({c["cycle_s"]}),
-                   SUM(outcome = 1 AND {c["cycle_s"]} IS NOT NULL)
-            FROM throws WHERE run_id = ?
-            """,
-            (run,),
-        ).fetchone()
+        run = info.id
+        have = {row[1] for row in db.execute("PRAGMA table_info(throws)")}
+        cycle = "cycle_s" if "cycle_s" in have else "NULL"
         recent = db.execute(
             "SELECT AVG(outcome) FROM (SELECT outcome FROM throws WHERE run_id = ? "
             "AND outcome != -1 ORDER BY seq DESC LIMIT ?)",
@@ -1200,7 +1363,7 @@ class Store:
         ).fetchone()[0]
         tail = db.execute(
             "SELECT SUM(cycle_s), SUM(outcome = 1) FROM (SELECT outcome, "
-            f"{c['cycle_s']} AS cycle_s FROM throws WHERE run_id = ? ORDER BY seq DESC "
+            f"{cycle} AS cycle_s FROM throws WHERE run_id = ? ORDER BY seq DESC "
             "LIMIT ?) WHERE cycle_s IS NOT NULL",
             (run, int(last)),
         ).fetchone()
@@ -1216,8 +1379,8 @@ class Store:
             backlog_mean=r[6],
             backlog_max=r[7],
             refit_waits=int(r[8]) if r[9] else None,
-            cycle_ms_mean=None if r[12] is None else 1e3 * float(r[12]),
-            sorted_per_min=None if r[13] is None else 60.0 * int(r[14]) / float(r[13]),
+            cycle_ms_mean=None if info.cycle_s is None else 1e3 * info.cycle_s,
+            sorted_per_min=None if r[12] is None else 60.0 * info.cycle_successes / float(r[12]),
             sorted_per_min_last=None if tail[0] is None else 60.0 * int(tail[1]) / tail[0],
         )
         return out

@@ -164,6 +164,70 @@ def bench_window(sizes: Sequence[int], full_max: int, preset: str = "gp") -> Non
             )
 
 
+def profile_refit(n: int, preset: str = "gp") -> None:
+    """Profile one steady refit (warm-started, one more throw) on ``n`` throws of the line log.
+
+    The model starts from a 40-iteration fit on ``n - 1`` throws (a full cold fit costs
+    minutes); prints the refit's wall and CPU seconds and the functions that took its time.
+    """
+    import cProfile
+    import pstats
+
+    from bothrow import Controller
+    from bothrow.models import GPClassifier
+
+    S, A, y = _line_log(n)
+    ctrl = Controller.preset(preset, seed=0, refit_every=0, max_data=0)
+    for i in range(n):
+        ctrl.observe(S[i], A[i], int(y[i]))
+    X, Y = ctrl.training_data()
+    model = ctrl.model
+    assert isinstance(model, GPClassifier), f"{preset} is not a GP preset"
+    first = GPClassifier(model.dim, **{**model.options(), "maxiter": 40}).fitted(X[:-1], Y[:-1])
+    wall, cpu = time.perf_counter(), time.process_time()
+    profile = cProfile.Profile()
+    profile.enable()
+    refit = first.fitted(X, Y)
+    profile.disable()
+    wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+    print(f"steady refit on {n} throws: {wall:.3f} s ({cpu:.3f} s CPU), {refit.fit_info}")
+    pstats.Stats(profile).sort_stats("tottime").print_stats(8)
+
+
+def esr_with_window(
+    max_data: int, throws: int, seed: int = 0, refit_every: int = 25, preset: str = "gp"
+) -> list[tuple[int, float]]:
+    """Greedy ESR of a learning run on the projectile cell, training window ``max_data``.
+
+    The sample-efficiency study's sequential protocol (its contexts, scoring contexts and
+    exact ESR) with a synchronous refit every ``refit_every`` throws instead of every throw, so
+    a 2,000-throw run on all data stays affordable; the greedy ESR at 200 fixed contexts is
+    scored after every 250 throws and at the end. ``max_data=0`` trains on every throw.
+    """
+    from bothrow import Controller
+    from studies.common import make_cell, true_esr
+    from studies.sample_efficiency import eval_contexts
+
+    cell = make_cell("projectile", seed=seed)
+    S_eval = eval_contexts(cell, seed, 200)
+    ctrl = Controller.preset(preset, seed=seed, refit_every=refit_every, max_data=max_data)
+    ctx_rng = np.random.default_rng([seed, 1])
+    score_rng = np.random.default_rng([seed, 11])
+    curve = []
+    for i in range(1, throws + 1):
+        s = float(cell.space.context.sample(ctx_rng)[0])
+        a = ctrl.act(s)
+        ctrl.observe(s, a, cell.throw(s, a))
+        if i % 250 == 0 or i == throws:
+            esr = true_esr(cell, S_eval, ctrl.best_many(S_eval, rng=score_rng), seed)
+            curve.append((i, esr))
+            print(
+                f"max_data {max_data or 'all':>5} seed {seed} throws {i:>5} ESR {esr:.4f}",
+                flush=True,
+            )
+    return curve
+
+
 def bench_decisions(repeats: int, n: int = 300) -> None:
     """p50/p99 of act and best for every GP preset and for the paper's preset."""
     from bothrow import Controller
@@ -220,8 +284,29 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument(
         "--full-max", type=int, default=10000, help="largest log also fitted on every throw"
     )
+    parser.add_argument(
+        "--esr-window",
+        type=int,
+        nargs="+",
+        default=[],
+        help="instead, learn on the projectile cell with each of these training windows "
+        "(max_data; 0: all throws) and print the greedy ESR",
+    )
+    parser.add_argument("--esr-throws", type=int, default=2000, help="throws of --esr-window")
+    parser.add_argument("--esr-seeds", type=int, default=1, help="seeds of --esr-window")
+    parser.add_argument(
+        "--profile-refit", type=int, default=0, help="instead, profile a steady refit on N throws"
+    )
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
+    if args.profile_refit:
+        profile_refit(args.profile_refit)
+        return 0
+    if args.esr_window:
+        for seed in range(args.esr_seeds):
+            for max_data in args.esr_window:
+                esr_with_window(max_data, args.esr_throws, seed)
+        return 0
     if args.window:
         bench_window(args.window_sizes, args.full_max)
         return 0

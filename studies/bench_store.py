@@ -4,8 +4,11 @@ Writes a synthetic run of ``--throws`` throws (1,000,000 by default: a line thro
 second for eleven days) through the store's own API (:meth:`bothrow.store.Store.record_many`,
 in transactions of ``--batch`` throws, every field filled as the loop fills it), then times:
 
-* opening the store (its integrity check and migration);
-* :meth:`~bothrow.store.Store.runs` and :func:`bothrow.commands.runs.run_figures`;
+* opening the store with the full integrity check (``Store(check="full")``, ``bothrow runs
+  --check``) and as ``bothrow runs`` opens it (``check="auto"``: bounded for a large log);
+* :meth:`~bothrow.store.Store.runs`, :func:`bothrow.commands.runs.run_figures` (one run's
+  figures, computed in SQL) and :meth:`~bothrow.store.Store.runs_with_figures` (what
+  ``bothrow runs`` calls: every run with its figures, one pass over the throws);
 * ``bothrow runs`` and ``bothrow runs --json``, each as a new process (what a user waits for,
   interpreter start included), the median of ``--repeats``;
 * committing one more throw (the loop's per-throw cost at that size).
@@ -81,9 +84,13 @@ def fill(path: Path, throws: int, batch: int, seed: int = 0) -> float:
     return time.perf_counter() - start
 
 
-def _cli(args: list[str], repeats: int) -> float:
-    times = []
+def _cli(args: list[str], repeats: int) -> tuple[float, float]:
+    """Median wall and CPU seconds (user + system) of ``bothrow ARGS`` as a new process."""
+    import resource
+
+    walls, cpus = [], []
     for _ in range(repeats):
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
         t = time.perf_counter()
         subprocess.run(
             [sys.executable, "-m", "bothrow.cli", *args],
@@ -91,8 +98,26 @@ def _cli(args: list[str], repeats: int) -> float:
             stdout=subprocess.DEVNULL,
             env={**os.environ, "PYTHONPATH": os.getcwd()},
         )
-        times.append(time.perf_counter() - t)
-    return float(np.median(times))
+        walls.append(time.perf_counter() - t)
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpus.append(after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime)
+    return float(np.median(walls)), float(np.median(cpus))
+
+
+class _Timer:
+    """Wall and CPU seconds of a block, printed as ``label: wall s (cpu s CPU)``."""
+
+    def __init__(self, label: str, extra: str = "") -> None:
+        self.label, self.extra = label, extra
+
+    def __enter__(self) -> _Timer:
+        self.wall, self.cpu = time.perf_counter(), time.process_time()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        wall = time.perf_counter() - self.wall
+        cpu = time.process_time() - self.cpu
+        print(f"{self.label + ':':<26} {wall:8.3f} s ({cpu:.3f} s CPU){self.extra}", flush=True)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -115,24 +140,29 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"wrote {args.throws:,} throws in {seconds:.1f} s ({rate:,.0f} throws/s)")
         size = path.stat().st_size
         print(f"store {path.name}: {size / 1e6:.0f} MB")
-        t = time.perf_counter()
-        store = Store(path)
-        print(f"open:                  {time.perf_counter() - t:8.3f} s")
+        with _Timer("open, full check"):
+            Store(path, check="full").close()
+        timer = _Timer("open")
+        with timer:
+            store = Store(path)
+        print(f"  (as bothrow runs opens it: the {store.checked} check)")
         with store:
-            t = time.perf_counter()
-            (info,) = store.runs()
-            print(f"Store.runs():          {time.perf_counter() - t:8.3f} s ({info.throws:,})")
-            t = time.perf_counter()
-            run_figures(store, info)
-            print(f"run_figures():         {time.perf_counter() - t:8.3f} s")
+            with _Timer("Store.runs()"):
+                (info,) = store.runs()
+            with _Timer("run_figures()"):
+                run_figures(store, info)
+            with _Timer("runs_with_figures()"):
+                store.runs_with_figures()
             rec = ThrowRecord(info.id, info.last_seq + 1, 0.0, 0.5, (0.1,), (0.08, 0.07, 0.06), 1)
-            t = time.perf_counter()
-            store.record(rec)
-            print(f"one more commit:       {1e3 * (time.perf_counter() - t):8.2f} ms")
+            with _Timer("one more commit"):
+                store.record(rec)
         for extra in ([], ["--json"]):
-            wall = _cli(["runs", "--store", str(path), *extra], args.repeats)
+            wall, cpu = _cli(["runs", "--store", str(path), *extra], args.repeats)
             label = " ".join(["bothrow runs", *extra])
-            print(f"{label + ':':<22} {wall:8.3f} s (new process, median of {args.repeats})")
+            print(
+                f"{label + ':':<26} {wall:8.3f} s ({cpu:.3f} s CPU; new process, "
+                f"median of {args.repeats})"
+            )
     return 0
 
 

@@ -46,9 +46,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--check",
         action="store_true",
-        help="check the whole file on opening (PRAGMA quick_check; about 15 s at a million "
-        "throws); by default a log over 16 MiB gets a bounded check unless its last writer "
-        "did not close cleanly",
+        help="check every page of the file on opening (PRAGMA quick_check: seconds at a "
+        "million throws); by default a log over 16 MiB gets a bounded check unless its last "
+        "writer did not close cleanly",
     )
 
     p.add_argument(
@@ -94,7 +94,11 @@ def run_figures(store: Any, info: Any, last: int = 100) -> dict[str, Any]:
         info: The run's :class:`~bothrow.store.RunInfo`.
         last: Window of the recent figures.
     """
-    f = store.figures(info.id, last)
+    return _figures_row(store, info, store.figures(info.id, last), last)
+
+
+def _figures_row(store: Any, info: Any, f: dict[str, Any], last: int) -> dict[str, Any]:
+    """One run's line of ``bothrow runs`` from its :meth:`~bothrow.store.Store.figures`."""
     changes = store.detections(info.id)
     return {
         "run": info.id,
@@ -169,7 +173,10 @@ def _run(args: argparse.Namespace) -> int:
             n = store.export_csv(int(run), path)
             print(f"wrote {n} throws of run {run} to {path}", file=sys.stderr)
             return 0
-        rows = [run_figures(store, info, args.last) for info in store.runs()]
+        rows = [
+            _figures_row(store, info, f, args.last)
+            for info, f in store.runs_with_figures(args.last)
+        ]
     if args.json:
         print(json.dumps(rows, indent=2))
         return 0

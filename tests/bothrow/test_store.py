@@ -154,12 +154,9 @@ def test_corrupt_database_is_refused(db):
     for i in range(2 * page, len(data) - page, 7):  # scribble over the b-tree pages
         data[i] = 0xA5
     db.write_bytes(bytes(data))
-    with pytest.raises(StoreError, match=r"throws.db' is corrupt \(full check\): Page \d+: "):
-        Store(db)  # a small log: checked in full on every open
-    with pytest.raises(StoreError, match=r"throws.db' is corrupt \(quick check\): "):
-        Store(db, check="quick")
-    with pytest.raises(StoreError, match="is corrupt"):
-        Store(db, check="full")
+    for check in ("auto", "quick", "full"):
+        with pytest.raises(StoreError, match=r"the throw log '.*throws.db' is corrupt \("):
+            Store(db, check=check)
 
 
 def _corrupt_pages(db, pages):
@@ -375,6 +372,12 @@ CREATE TABLE throws (
     PRIMARY KEY (run_id, seq)
 );
 """
+
+
+#: A log as schema 4 and older wrote it: without the run totals of schema 5.
+_NO_TOTALS = (
+    "DROP TRIGGER throws_totals_insert; DROP TRIGGER throws_totals_commit; DROP TABLE run_totals;"
+)
 
 
 def _schema_1_log(tmp_path):
@@ -625,8 +628,9 @@ def test_a_read_only_handle_reads_detections_and_none_from_an_older_log(db):
 
 
 def _as_schema_2(db):
-    """Rewrite a log as one of schema 2 (no cycle-time column)."""
+    """Rewrite a log as one of schema 2 (no cycle-time column, no run totals)."""
     con = sqlite3.connect(db)
+    con.executescript(_NO_TOTALS)
     con.execute("ALTER TABLE throws DROP COLUMN cycle_s")
     con.execute("UPDATE meta SET value = '2' WHERE key = 'schema_version'")
     con.commit()

@@ -255,6 +255,10 @@ def test_runs_shows_cycle_times_and_an_old_log_shows_none(tmp_path, capsys):
     assert row["sorted_per_min"] == pytest.approx(60.0 * wins / sum(cycles))
     # The same log as an older bothrow wrote it: no cycle times, not wrong ones.
     con = sqlite3.connect(db)
+    con.executescript(
+        "DROP TRIGGER throws_totals_insert; DROP TRIGGER throws_totals_commit; "
+        "DROP TABLE run_totals;"
+    )
     con.execute("ALTER TABLE throws DROP COLUMN cycle_s")
     con.execute("UPDATE meta SET value = '2' WHERE key = 'schema_version'")
     con.commit()

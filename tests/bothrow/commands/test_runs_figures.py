@@ -104,3 +104,57 @@ def test_runs_check_flag_and_a_bad_last(tmp_path, capsys):
     assert row["throws"] == 50
     assert main(["runs", "--store", str(db), "--last", "0"]) == 1
     assert "--last 0 must be a positive number" in capsys.readouterr().err
+
+
+def _assert_same(got, want, rel=1e-12):
+    for key, value in want.items():
+        if value is None or isinstance(value, str | dict):
+            assert got[key] == value, key
+        elif isinstance(value, float) and math.isnan(value):
+            assert math.isnan(got[key]), key
+        else:
+            assert got[key] == pytest.approx(value, rel=rel), key
+
+
+def test_every_run_in_one_pass_equals_each_run_alone_and_survives_a_migration(tmp_path):
+    import sqlite3
+
+    from bothrow.errors import StoreError
+
+    db = tmp_path / "r.db"
+    rng = np.random.default_rng(3)
+    with Store(db, space=paper_space()) as st:
+        for n, cycles in ((120, True), (0, True), (80, False)):
+            run = st.start_run({})
+            st.record_many(_records(run, n, rng, cycles))
+        st.set_commit_seconds(1, 7, 0.25)  # the commit time written after the row: kept too
+        st.record(ThrowRecord(1, 121, 1.0, 1.5, (0.1,), (0.08, 0.07, 0.06), 1), (120, 0.5))
+        together = st.runs_with_figures(last=25)
+        assert [info.id for info, _ in together] == [1, 2, 3]
+        for info, f in together:
+            assert f == pytest.approx(st.figures(info.id, last=25), nan_ok=True)
+            want = _python_figures(st.throws(info.id), 25)
+            _assert_same(f, {k: v for k, v in want.items() if not k.endswith("_25")})
+            recent = want["success_rate_last_25"]
+            assert f["success_rate_last"] == pytest.approx(recent, nan_ok=True)
+            assert f["sorted_per_min_last"] == pytest.approx(want["sorted_per_min_last_25"])
+        with pytest.raises(StoreError, match="run 9 is not in"):
+            st.figures(9)
+    # The same log as schema 4 wrote it: no run totals, no decision-time index.
+    con = sqlite3.connect(db)
+    con.executescript(
+        "DROP TRIGGER throws_totals_insert; DROP TRIGGER throws_totals_commit; "
+        "DROP TABLE run_totals; DROP INDEX throws_decision; "
+        "UPDATE meta SET value = '4' WHERE key = 'schema_version';"
+    )
+    con.close()
+    with Store(db, read_only=True) as st:  # computed from the throws, nothing written
+        for (_, f), (_, old) in zip(st.runs_with_figures(last=25), together, strict=True):
+            _assert_same(f, old)
+    with Store(db) as st:  # a writer migrates: totals recomputed, the index built
+        for (_, f), (_, old) in zip(st.runs_with_figures(last=25), together, strict=True):
+            _assert_same(f, old)
+    con = sqlite3.connect(db)
+    names = {r[0] for r in con.execute("SELECT name FROM sqlite_schema")}
+    assert {"run_totals", "throws_totals_insert", "throws_decision"} <= names
+    con.close()

@@ -134,7 +134,9 @@ def _assert_matches_store(
 
 def test_the_page_follows_a_simulated_run(browser: Any, loop_thread: Any, tmp_path: Path) -> None:
     store = tmp_path / "live.db"
-    lt = loop_thread(store, ProjectileCell(seed=0), "gp-ucb", 20, 0.05, {"cell": "sim:projectile"})
+    # Long enough (at least 6 s of pacing) that the page sees it throw on a fast, idle machine.
+    n = 60
+    lt = loop_thread(store, ProjectileCell(seed=0), "gp-ucb", n, 0.1, {"cell": "sim:projectile"})
     with Dashboard(store, lt.run_id, port=0, poll=0.2, map_interval=0.5) as dash:
         page, errors = _open(browser, dash.url)
         seen_seqs = []
@@ -149,7 +151,7 @@ def test_the_page_follows_a_simulated_run(browser: Any, loop_thread: Any, tmp_pa
         # Mid-run, the page shows the log up to its last throw.
         _assert_matches_store(page.evaluate(READ_PAGE), store, lt.run_id, 50, live=True)
         lt.join()
-        _wait(page, "Number(document.body.dataset.lastSeq) >= 20")
+        _wait(page, f"Number(document.body.dataset.lastSeq) >= {n}")
         _wait(page, "document.getElementById('esr').dataset.value !== ''")
         page.wait_for_timeout(1500)  # one more poll: the figures of the final state
         _wait(page, FIGURES_LOADED)
@@ -158,7 +160,7 @@ def test_the_page_follows_a_simulated_run(browser: Any, loop_thread: Any, tmp_pa
         # The cycle figures are those of bothrow's own reading of the log (and of `bothrow runs`).
         with Store(store, read_only=True) as st:
             info = st.run(lt.run_id)
-        assert info.cycle_known == 20 and info.cycle_s is not None
+        assert info.cycle_known == n and info.cycle_s is not None
         assert float(seen["cycle"]) == pytest.approx(1e3 * info.cycle_s, rel=1e-9)
         assert float(seen["sortedPerMin"]) == pytest.approx(info.sorted_per_minute, rel=1e-9)
         with urllib.request.urlopen(dash.url + "api/state") as r:

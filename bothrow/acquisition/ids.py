@@ -31,7 +31,7 @@ from botorch.acquisition import AcquisitionFunction
 from torch import Tensor
 
 from bothrow._batch import one_point_batches
-from bothrow.acquisition.base import Policy, optimize_actions
+from bothrow.acquisition.base import Policy, _joint, optimize_actions
 from bothrow.errors import InvalidInput
 from bothrow.models.base import SuccessModel, normal_cdf
 from bothrow.objectives import Objective, Success
@@ -201,11 +201,7 @@ class IDSPolicy(Policy):
         assert isinstance(acqf, InformationRatio)
         optima = acqf.optima  # m x K x d_a
         with torch.no_grad():
-            ratio = acqf(
-                torch.cat([contexts.unsqueeze(1).expand(-1, self.draws, -1), optima], -1).reshape(
-                    m * self.draws, 1, -1
-                )
-            ).reshape(m, self.draws)
+            ratio = acqf(_joint(contexts, optima)).reshape(m, self.draws)
         top = ratio.topk(min(2, self.draws), dim=1).indices
         picked = torch.gather(optima, 1, top.unsqueeze(-1).expand(-1, -1, action_dim))
         starts = picked if seeds is None else torch.cat([seeds, picked], dim=1)

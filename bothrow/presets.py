@@ -380,7 +380,7 @@ register_part(
     "ids",
     Part(
         _policy("ids", "IDSPolicy"),
-        ("draws", "num_features"),
+        ("draws", "num_features", "side_info"),
         "information-directed sampling: least squared regret per unit of information",
     ),
 )
@@ -486,8 +486,9 @@ register_preset(
         "gp-phys",
         "Physics-informed model, binary outcomes: landing physics with learned unknowns and a "
         "GP residual; information-directed sampling (policy=ids|ts|greedy|ucb|ts-greedy with "
-        "greedy_rate, draws for ids; greedy=mean|lcb). Options: cell (a cell description "
-        "file, TOML or JSON; the paper's cell by default), particles, predict_particles, "
+        "greedy_rate, draws and side_info for ids; greedy=mean|lcb). Options: cell (a cell "
+        "description file, TOML or JSON; the paper's cell by default), particles, "
+        "predict_particles, "
         "residual, residual_scale, and the residual GP's options.",
         model="physics",
         policy="ids",

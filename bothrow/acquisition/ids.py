@@ -19,6 +19,20 @@ variance of the success probability across the draws. Where the draws agree that
 best, its regret is ~0 and it is thrown; where they disagree, the throw that separates them at
 the least expected cost is. A line where every miss is a re-sort wants exactly this: the
 cumulative misses of learning, not only the time to the ceiling.
+
+**Where the outcome says more than hit or miss.** With miss sides (a miss lands short or long;
+the physics-informed model with ``sides``), the observation has three classes, and the
+information term is the variance form's for a vector observation, the trace of the draws'
+covariance, halved:
+
+.. math:: v(a) = \frac12 \sum_{c \in \{\text{in}, \text{short}, \text{long}\}}
+    \frac1K \sum_k \big(p_{k,c}(a) - \bar p_c(a)\big)^2,
+    \qquad p_{k,\text{short}} = (1 - p_k)\, q_k, \quad p_{k,\text{long}} = (1 - p_k)(1 - q_k),
+
+with ``q_k`` the share of draw ``k``'s misses that land short (its cell's physics). With two
+classes it is the binary ``v`` above; a throw whose misses would land short under some draws
+and long under others now counts as informative even where the draws agree on ``p``: its
+side tells them apart.
 """
 
 from __future__ import annotations
@@ -40,6 +54,16 @@ __all__ = ["IDSPolicy", "InformationRatio"]
 
 #: Floor of the regret and the information terms (their ratio stays finite).
 _TINY = 1e-12
+
+
+def _flag(name: str, value: object) -> bool:
+    """A yes/no option given as a bool, 0/1 or true/false (a preset spec's text)."""
+    words = {"true": True, "yes": True, "1": True, "false": False, "no": False, "0": False}
+    if isinstance(value, str) and value.lower() in words:
+        return words[value.lower()]
+    if isinstance(value, (bool, int, np.integer)) and int(value) in (0, 1):
+        return bool(value)
+    raise InvalidInput(f"{name}={value!r} must be true or false")
 
 
 class DrawIndexed(AcquisitionFunction):
@@ -72,6 +96,11 @@ class InformationRatio(AcquisitionFunction):
         best: Each draw's best success probability at each context, ``m x K``.
         optima: Each draw's best action at each context, ``m x K x d_a`` (the ratio's search
             starts from them).
+        sides: Count the information of a miss's side (three outcome classes); needs
+            ``paths.classes`` (the draws' latents and short shares).
+
+    Raises:
+        InvalidInput: For ``sides`` with paths that do not say where a miss lands.
     """
 
     def __init__(
@@ -81,12 +110,16 @@ class InformationRatio(AcquisitionFunction):
         contexts: Tensor,
         best: Tensor,
         optima: Tensor,
+        sides: bool = False,
     ) -> None:
         super().__init__(model=model)
+        if sides and getattr(paths, "classes", None) is None:
+            raise InvalidInput("sides=True needs paths that say where a miss lands (classes)")
         self.paths = paths
         self.contexts = contexts
         self.best = best
         self.optima = optima
+        self.sides = bool(sides)
 
     @one_point_batches
     def forward(self, X: Tensor) -> Tensor:
@@ -94,11 +127,21 @@ class InformationRatio(AcquisitionFunction):
         X = X.squeeze(-2)
         d_s = self.contexts.shape[-1]
         row = torch.cdist(X[:, :d_s].detach(), self.contexts).argmin(dim=1)
-        p = normal_cdf(self.paths(X))
+        if self.sides:
+            f, short_share = self.paths.classes(X)  # type: ignore[attr-defined]
+            p = normal_cdf(f)
+            short = (1.0 - p) * short_share
+            info = 0.5 * (
+                p.var(-1, correction=0)
+                + short.var(-1, correction=0)
+                + (1.0 - p - short).var(-1, correction=0)
+            )
+        else:
+            p = normal_cdf(self.paths(X))
+            info = p.var(-1, correction=0)
         # A draw's search may have missed a better throw than its best: the best is at least p.
         best = torch.maximum(self.best[row], p)
         regret = (best - p).mean(-1)
-        info = p.var(-1, correction=0)
         # -sqrt(ratio): the same order as the ratio, in units of the success probability's
         # spread (so the search's tolerance means the same here as on a probability).
         return -regret / torch.sqrt(info + _TINY)
@@ -115,6 +158,8 @@ class IDSPolicy(Policy):
         num_restarts: Starts of each search (the draws' and the ratio's).
         raw_samples: Candidates screened for the starts.
         num_features: Random Fourier features of each drawn path.
+        side_info: Where the model learns from miss sides, count what a miss's side tells
+            (the three-class information term); False: hit or miss only.
     """
 
     name = "ids"
@@ -127,12 +172,14 @@ class IDSPolicy(Policy):
         num_restarts: int = 8,
         raw_samples: int | None = 256,
         num_features: int = 512,
+        side_info: bool = True,
     ) -> None:
         if isinstance(draws, bool) or not isinstance(draws, (int, np.integer)) or draws < 2:
             raise InvalidInput(f"draws={draws!r} must be an integer >= 2")
         super().__init__(num_restarts, raw_samples)
         self.draws = int(draws)
         self.num_features = int(num_features)
+        self.side_info = _flag("side_info", side_info)
 
     def set_objective(self, objective: Objective) -> None:
         """Only ``success``: the ratio is defined on the success probability.
@@ -179,7 +226,9 @@ class IDSPolicy(Policy):
             X = torch.cat([contexts.repeat(k, 1), A], dim=-1)
             best = normal_cdf(paths(X, torch.arange(k).repeat_interleave(m)))
         optima = A.reshape(k, m, d_a).transpose(0, 1)
-        return InformationRatio(model, paths, contexts, best.reshape(k, m).mT, optima)
+        sides = self.side_info and bool(getattr(model, "sides", False))
+        sides = sides and getattr(paths, "classes", None) is not None
+        return InformationRatio(model, paths, contexts, best.reshape(k, m).mT, optima, sides)
 
     def choose_many(
         self,
@@ -218,7 +267,7 @@ class IDSPolicy(Policy):
         )
 
     def __repr__(self) -> str:
-        return f"IDSPolicy(draws={self.draws})"
+        return f"IDSPolicy(draws={self.draws}, side_info={self.side_info})"
 
 
 #: :class:`IDSPolicy` under its earlier name, importable for code written against it.

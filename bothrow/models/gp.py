@@ -503,7 +503,10 @@ class GPClassifier(ApproximateGPyTorchModel, SuccessModel):
         Returns:
             ``paths(X, which=None)``: every draw at every point of ``X`` (``batch x d``),
             shape ``batch x n``; with ``which`` (``batch`` integers) the draw ``which[i]`` at
-            ``X[i]`` alone, shape ``batch``. Differentiable in ``X``.
+            ``X[i]`` alone, shape ``batch``. Differentiable in ``X``. Where the prior mean's
+            draws say where a miss lands (the physics-informed model), ``paths.classes(X)``
+            gives every draw's latent and the share of its misses that land short, both
+            ``batch x n``, in one pass.
         """
         c = self._cache
         d = self.dim
@@ -528,9 +531,8 @@ class GPClassifier(ApproximateGPyTorchModel, SuccessModel):
         )
         weights = torch.cholesky_solve((u - prior_Z).mT, L).mT  # n x M
 
-        def paths(X: Tensor, which: Tensor | None = None) -> Tensor:
-            X = as_tensor(X)
-            flat = X.reshape(-1, d)
+        def residual(flat: Tensor, which: Tensor | None) -> Tensor:
+            """The draws' latent less the sampled prior mean at ``flat`` (``b x d``)."""
             K = kern(flat, Z, c["lengthscale"], c["outputscale"])  # b x M
             if which is None:
                 f = scale * torch.cos(flat @ omega.reshape(-1, d).mT + phase.reshape(1, -1))
@@ -546,12 +548,29 @@ class GPClassifier(ApproximateGPyTorchModel, SuccessModel):
                 )
                 f = scale * torch.zeros_like(rff).index_put((order,), rff)
                 f = f + (K * weights[w]).sum(-1)
-            f = f + c["constant"]
+            return f + c["constant"]
+
+        def paths(X: Tensor, which: Tensor | None = None) -> Tensor:
+            X = as_tensor(X)
+            flat = X.reshape(-1, d)
+            f = residual(flat, which)
             offset = sampled_mean(flat, which)
             if offset is not None:
                 f = f + offset
             return f.reshape(*X.shape[:-1], n) if which is None else f.reshape(X.shape[:-1])
 
+        split = getattr(sampled_mean, "split", None)
+        if split is not None:
+
+            def classes(X: Tensor) -> tuple[Tensor, Tensor]:
+                X = as_tensor(X)
+                flat = X.reshape(-1, d)
+                offset, share = split(flat)
+                f = residual(flat, None) + offset
+                return f.reshape(*X.shape[:-1], n), share.reshape(*X.shape[:-1], n)
+
+            # Where a miss lands, for models that know it (the ordinal information of a throw).
+            setattr(paths, "classes", classes)  # noqa: B010
         return paths
 
     def sample_prior_means(

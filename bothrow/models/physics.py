@@ -77,6 +77,8 @@ RESIDUAL_SCALE = 4.0
 RESIDUAL_PRIORS = residual_priors(RESIDUAL_SCALE)
 
 _PROB_FLOOR = 1e-9
+#: Below this chance of a miss, its side is a coin flip (the share of short misses is 0.5).
+_TINY_MISS = 1e-12
 
 
 def _probit(p: Tensor) -> Tensor:
@@ -536,6 +538,8 @@ class PhysicsGP(GPClassifier):
         Returns:
             ``mean(X, which=None)``: every drawn cell at every point of ``X``, ``batch x n``;
             with ``which`` (``batch`` integers) the cell ``which[i]`` at ``X[i]``, ``batch``.
+            ``mean.split(X)`` gives every drawn cell's mean with the share of its misses that
+            land short (``batch x n`` each).
         """
         post = self.cell_posterior
         w = torch.exp(post.logw)
@@ -553,6 +557,16 @@ class PhysicsGP(GPClassifier):
                 return _probit(post.probabilities(X, theta))
             return _probit(post.probabilities(X, theta[which.reshape(-1)], paired=True))
 
+        def split(X: Tensor) -> tuple[Tensor, Tensor]:
+            """Every drawn cell's probit mean and the share of its misses that land short."""
+            short, long = post.class_probabilities(X, theta)
+            eps = self.description.outlier_rate
+            p = (1.0 - eps) * (1.0 - short - long).clamp_min(0.0) + eps / 2.0
+            miss = short + long
+            share = torch.where(miss > _TINY_MISS, short / miss.clamp_min(_TINY_MISS), 0.5)
+            return _probit(p), share
+
+        setattr(mean, "split", split)  # noqa: B010
         return mean
 
     def miss_sides(self, X: Tensor) -> tuple[Tensor, Tensor]:

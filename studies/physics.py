@@ -208,9 +208,17 @@ def run_world(
 
 
 def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
-    """Curves, bands and the table's figures for one (world, preset)'s runs."""
-    curves = np.asarray([r["esr"] for r in runs], dtype=float)
-    n_train = np.asarray(runs[0]["n_train"], dtype=float)
+    """Curves, bands and the table's figures for one (world, preset)'s runs.
+
+    Runs scored on different schedules (say, after every throw up to 20 in one study and up to
+    25 in another) are summarised at the scoring points they all share.
+    """
+    shared = sorted(set.intersection(*(set(r["n_train"]) for r in runs)))
+    curves = np.asarray(
+        [[dict(zip(r["n_train"], r["esr"], strict=True))[n] for n in shared] for r in runs],
+        dtype=float,
+    )
+    n_train = np.asarray(shared, dtype=float)
     mean = curves.mean(axis=0)
     stones = min(len(r["outcomes"]) for r in runs)
     misses = np.asarray([np.cumsum(1 - np.asarray(r["outcomes"][:stones])) for r in runs])

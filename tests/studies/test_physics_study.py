@@ -30,3 +30,27 @@ def test_the_study_runs_end_to_end_on_a_tiny_budget(tmp_path):
         assert 0.0 <= s["ceiling"] <= 1.0 and np.all(np.asarray(s["mean"]) <= 1.0)
     assert (folder / "physics.png").stat().st_size > 0
     assert len(list((folder / "runs").glob("*.json"))) == 4
+
+
+def _run(n_train, esr, seed):
+    return {
+        "n_train": n_train,
+        "esr": esr,
+        "outcomes": [1, 0, 1, 1],
+        "ceiling": 0.9,
+        "seconds": 1.0,
+        "decide_seconds": 0.1,
+        "fit_seconds": 0.1,
+        "failed_refits": 0,
+        "seed": seed,
+    }
+
+
+def test_runs_scored_on_different_schedules_are_summarised_at_their_shared_points():
+    from studies.physics import summarise
+
+    a = _run([0, 1, 2, 3, 4], [0.1, 0.2, 0.3, 0.4, 0.5], 0)
+    b = _run([0, 1, 2, 4], [0.3, 0.4, 0.5, 0.7], 1)
+    out = summarise([a, b])
+    np.testing.assert_array_equal(out["n_train"], [0, 1, 2, 4])
+    np.testing.assert_allclose(out["mean"], [0.2, 0.3, 0.4, 0.6])

@@ -118,3 +118,84 @@ def test_ids_is_a_physics_preset_policy_and_throws_inside_the_box():
     a2 = ctrl.act(0.05, rng=np.random.default_rng(3))
     np.testing.assert_array_equal(a1, a2)
     assert ctrl.space.action.contains(a1)
+
+
+class SidedWorlds(TwoWorlds):
+    """:class:`TwoWorlds` whose draws also say which share of their misses land short."""
+
+    def __init__(self, z: list[float], share: list[float]) -> None:
+        super().__init__(z)
+        self.share = torch.tensor(share, dtype=T64)
+
+    def sample_paths(self, generator, n, num_features=512):
+        paths = super().sample_paths(generator, n, num_features)
+
+        def classes(X: Tensor) -> tuple[Tensor, Tensor]:
+            f = paths(X)
+            return f, self.share.expand_as(f)
+
+        paths.classes = classes
+        return paths
+
+
+def test_side_information_by_hand():
+    model = SidedWorlds([-1.0, 1.0], [0.9, 0.2])
+    paths = model.sample_paths(None, 2)
+    contexts = torch.tensor([[0.5]], dtype=T64)
+    best = torch.tensor([[0.999, 0.9999]], dtype=T64)
+    acqf = InformationRatio(model, paths, contexts, best, torch.zeros(1, 2, 1, dtype=T64), True)
+    X = torch.tensor([[[0.5, 0.45]]], dtype=T64)
+    p = normal_cdf(torch.tensor([1.95 - 0.65, 1.95 + 0.65], dtype=T64))
+    short = (1 - p) * torch.tensor([0.9, 0.2], dtype=T64)
+    long = 1 - p - short
+    info = 0.5 * sum(float(c.var(correction=0)) for c in (p, short, long))
+    regret = float((best[0] - p).mean())
+    assert float(acqf(X)) == pytest.approx(-regret / info**0.5, rel=1e-6)
+    # Misses that land on the same side under both draws tell nothing more than hit or miss.
+    same = SidedWorlds([-1.0, 1.0], [1.0, 1.0])
+    plain = InformationRatio(model, paths, contexts, best, torch.zeros(1, 2, 1, dtype=T64))
+    sided = InformationRatio(
+        same, same.sample_paths(None, 2), contexts, best, torch.zeros(1, 2, 1, dtype=T64), True
+    )
+    assert float(sided(X)) == pytest.approx(float(plain(X)), rel=1e-9)
+
+
+def test_draws_that_agree_on_success_but_not_on_the_side_are_informative_with_sides():
+    model = SidedWorlds([0.5, 0.5], [1.0, 0.0])
+    contexts = torch.tensor([[0.5]], dtype=T64)
+    best = torch.tensor([[0.999, 0.999]], dtype=T64)
+    X = torch.tensor([[[0.5, 0.45]]], dtype=T64)
+    args = (model, model.sample_paths(None, 2), contexts, best, torch.zeros(1, 2, 1, dtype=T64))
+    # Without sides the two draws are one hypothesis (no information: a huge ratio) ...
+    assert float(InformationRatio(*args)(X)) < -1e3
+    # ... with sides a miss would say which draw holds (short under one, long under the other).
+    assert float(InformationRatio(*args, sides=True)(X)) > -10.0
+
+
+def test_side_information_needs_paths_that_say_where_a_miss_lands_and_a_yes_or_no():
+    model = TwoWorlds([-1.0, 1.0])
+    args = (model, model.sample_paths(None, 2), torch.zeros(1, 1, dtype=T64))
+    with pytest.raises(InvalidInput, match="where a miss lands"):
+        InformationRatio(*args, torch.ones(1, 2), torch.zeros(1, 2, 1), sides=True)
+    with pytest.raises(InvalidInput, match="side_info='maybe'"):
+        IDSPolicy(side_info="maybe")
+    assert IDSPolicy(side_info="false").side_info is False
+    assert IDSPolicy(side_info=0).side_info is False and IDSPolicy().side_info is True
+
+
+def test_physics_paths_classes_match_the_paths_and_the_cells_miss_sides():
+    from bothrow.models.physics import PhysicsGP
+    from bothrow.space import paper_space
+
+    model = PhysicsGP(paper_space(), sides=True)
+    X = torch.rand(30, 4, dtype=T64, generator=torch.Generator().manual_seed(2))
+    paths = model.sample_paths(torch.Generator().manual_seed(5), 4, 64)
+    f, share = paths.classes(X)
+    torch.testing.assert_close(f, paths(X))
+    assert share.shape == (30, 4) and bool(((share >= 0) & (share <= 1)).all())
+    # The share is each drawn cell's P(short) / P(miss): the least delayed, lowest, nearest
+    # throw falls short of the bucket under every cell; the farthest reach misses long under some.
+    low = torch.tensor([[0.5, 0.0, 0.0, 0.0]], dtype=T64)
+    far = torch.tensor([[0.5, 0.0, 1.0, 1.0]], dtype=T64)
+    assert bool((paths.classes(low)[1] > 0.99).all())
+    assert bool((paths.classes(far)[1] < 0.01).any())

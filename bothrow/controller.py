@@ -55,6 +55,9 @@ class Controller:
             every refit also fit a :class:`~bothrow.models.cycle.CycleTimeModel` on the cycle
             times the outcomes carried, attached to the model as its ``cycle``.
         floor: ``fastest-above``'s success floor (0.95 when None); only with that objective.
+        quantile: ``fastest-above``'s credible bound: constrain this lower quantile of the
+            success probability, e.g. 0.1, instead of its mean (None, the default: the mean);
+            only with that objective.
         max_data: Train on at most this many known outcomes, the most recent (0 or None: all). It
             bounds the cost of a refit however long the line runs (a fit is linear in the
             training-set size); the outcomes before the window stay in the log.
@@ -79,6 +82,7 @@ class Controller:
         objective: str | Objective | None = None,
         floor: float | None = None,
         max_data: int | None = None,
+        quantile: float | None = None,
     ) -> None:
         if int(refit_every) < 0:
             raise InvalidInput(f"refit_every={refit_every!r} must be >= 0")
@@ -104,7 +108,8 @@ class Controller:
             m = max(0, (self.initial_design - 1).bit_length())  # a power of 2 keeps the balance
             self._design = sobol.random_base2(m)[: self.initial_design]
         self.name = name or f"{model.name}-{acquisition.name}"
-        self.objective = make_objective(objective, **({} if floor is None else {"floor": floor}))
+        options = {k: v for k, v in (("floor", floor), ("quantile", quantile)) if v is not None}
+        self.objective = make_objective(objective, **options)
         self.acquisition.set_objective(self.objective)
         self.greedy.set_objective(self.objective)
         self._X: list[np.ndarray] = []
@@ -142,8 +147,9 @@ class Controller:
             space: Spaces (the paper preset by default).
             refit_every: Refit schedule (see :class:`Controller`).
             **kwargs: Preset options (e.g. ``epsilon`` for ``"paper"``), over the spec's; every
-                preset takes ``objective`` (``success``, ``throughput``, ``fastest-above``) and
-                ``floor`` (``fastest-above``'s success floor, 0.95 by default).
+                preset takes ``objective`` (``success``, ``throughput``, ``fastest-above``),
+                ``floor`` (``fastest-above``'s success floor, 0.95 by default) and
+                ``quantile`` (its credible bound, none by default: the mean).
 
         Raises:
             InvalidInput: For an unknown preset name or an option the preset does not take.

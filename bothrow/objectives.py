@@ -19,6 +19,17 @@ acquisition maximises:
     keeps the value differentiable at the floor, where the optimum lies, so L-BFGS-B does not
     zigzag on a kink; it also keeps the optimum a few ``w`` inside the feasible side.
 
+    With a ``quantile`` ``alpha`` (e.g. 0.1; none by default) the constraint is on the lower
+    credible bound of the success probability instead of its mean: ``p_alpha >= q``, where
+    ``p_alpha`` is the ``alpha`` quantile of ``P(success)`` under the posterior
+    (:meth:`SuccessModel.interval <bothrow.models.SuccessModel.interval>`: ``Phi(mu + z_alpha
+    sigma)`` for a probit model). The mean constraint puts the chosen throw where the model
+    expects ``q``, so about half the time the truth sits below it; the bound buys a margin where
+    the model is unsure and costs nothing where it is sure. It applies where the policy's value
+    is the mean success probability (the greedy choice: :meth:`Controller.best
+    <bothrow.Controller.best>`, the decision table); an exploratory value (a UCB bound, a
+    posterior draw) is kept as it is, since it is meant to be optimistic.
+
 Each acquisition says on which scale its value lives (:attr:`Policy.scale
 <bothrow.acquisition.base.Policy.scale>`): the greedy choice gives the mean ``p`` itself,
 UCB, LCB and Thompson sampling a latent value ``f`` (a bound or a posterior draw) whose
@@ -123,9 +134,12 @@ class FastestAbove(Objective):
 
     Args:
         floor: The success-rate floor, in (0, 1).
+        quantile: None (the default) constrains the mean success probability; a number in
+            (0, 0.5) constrains that lower quantile of it under the posterior instead (a lower
+            credible bound, e.g. 0.1), where the policy's value is the mean probability.
 
     Raises:
-        InvalidInput: For a floor outside (0, 1).
+        InvalidInput: For a floor outside (0, 1) or a quantile outside (0, 0.5).
 
     Example:
         >>> import torch
@@ -136,11 +150,18 @@ class FastestAbove(Objective):
 
     name = "fastest-above"
 
-    def __init__(self, floor: float = 0.95) -> None:
+    def __init__(self, floor: float = 0.95, quantile: float | None = None) -> None:
         f = float(floor)
         if not 0.0 < f < 1.0:
             raise InvalidInput(f"floor={floor!r} is outside (0, 1)")
+        if quantile is not None:
+            if isinstance(quantile, bool) or not isinstance(quantile, (int, float)):
+                raise InvalidInput(f"quantile={quantile!r} is not a number in (0, 0.5)")
+            if not 0.0 < float(quantile) < 0.5:
+                raise InvalidInput(f"quantile={quantile!r} is outside (0, 0.5)")
+            quantile = float(quantile)
         self.floor = f
+        self.quantile = quantile
         self.penalty = 10.0 / (1.0 - f)
         self.width = (1.0 - f) / 10.0
 
@@ -156,8 +177,31 @@ class FastestAbove(Objective):
 
         return NormalDist().inv_cdf(self.floor)
 
+    def constrained_probability(self, model: Any, X: Tensor, p: Tensor) -> Tensor:
+        """What the floor constrains at ``X`` (``b x d``): ``p`` itself, or its lower bound.
+
+        Args:
+            model: The fitted success model.
+            X: Joint points, shape ``b x d``.
+            p: The mean success probability at ``X``, shape ``b``.
+
+        Raises:
+            InvalidInput: With a quantile, for a model without a credible band (the MLP).
+        """
+        if self.quantile is None:
+            return p
+        try:
+            lower, _ = model.interval(X, level=1.0 - 2.0 * self.quantile)
+        except NotImplementedError:
+            raise InvalidInput(
+                f"fastest-above with quantile={self.quantile} needs a model with a credible "
+                f"band; model {getattr(model, 'name', model)!r} has none"
+            ) from None
+        return lower
+
     def __repr__(self) -> str:
-        return f"FastestAbove(floor={self.floor})"
+        q = "" if self.quantile is None else f", quantile={self.quantile}"
+        return f"FastestAbove(floor={self.floor}{q})"
 
 
 class ObjectiveValue(AcquisitionFunction):
@@ -186,7 +230,10 @@ class ObjectiveValue(AcquisitionFunction):
         """Evaluate the objective at each of the ``b`` points."""
         v = self.acqf(X)
         p = normal_cdf(v) if self.scale == "latent" else v
-        log_t, _ = self.cycle.log_time(X.squeeze(-2))
+        flat = X.squeeze(-2)
+        if self.scale == "probability" and isinstance(self.objective, FastestAbove):
+            p = self.objective.constrained_probability(self.acqf.model, flat, p)
+        log_t, _ = self.cycle.log_time(flat)
         return self.objective.value(p, log_t)
 
 
@@ -203,7 +250,8 @@ def make_objective(objective: str | Objective | None = None, **options: Any) -> 
 
     Args:
         objective: A name, an :class:`Objective` (returned as is) or None (``success``).
-        **options: The objective's options (``floor`` for ``fastest-above``).
+        **options: The objective's options (``floor`` and ``quantile`` for
+            ``fastest-above``).
 
     Raises:
         InvalidInput: For an unknown name or an option the objective does not take.

@@ -53,9 +53,15 @@ __all__ = [
 
 #: Options every preset passes to :class:`~bothrow.Controller` itself: the initial design,
 #: what the controller maximises (``objective``: success, throughput or fastest-above, with
-#: ``floor`` for fastest-above; :mod:`bothrow.objectives`) and the training window
-#: (``max_data``).
-CONTROLLER_OPTIONS: tuple[str, ...] = ("initial_design", "objective", "floor", "max_data")
+#: ``floor`` and its credible bound ``quantile`` for fastest-above; :mod:`bothrow.objectives`)
+#: and the training window (``max_data``).
+CONTROLLER_OPTIONS: tuple[str, ...] = (
+    "initial_design",
+    "objective",
+    "floor",
+    "quantile",
+    "max_data",
+)
 #: Every preset trains on at most this many known outcomes, the most recent (the option
 #: ``max_data``; 0: all): a refit then costs the same after a year of throws as after a week
 #: (``python -m studies.bench_gp --window``, docs/online.md).

@@ -32,6 +32,10 @@ def test_values_by_hand():
         ("gp:objective=fastest", "unknown objective 'fastest'"),
         ("gp:objective=fastest-above,floor=1.2", r"floor=1.2 is outside \(0, 1\)"),
         ("gp:objective=throughput,floor=0.9", "does not take the option"),
+        ("gp:objective=fastest-above,quantile=0.7", r"quantile=0.7 is outside \(0, 0.5\)"),
+        ("gp:objective=fastest-above,quantile=0", r"quantile=0 is outside \(0, 0.5\)"),
+        ("gp:objective=fastest-above,quantile=low", "quantile='low' is not a number"),
+        ("gp:objective=throughput,quantile=0.1", "does not take the option"),
     ],
 )
 def test_bad_objective_options_are_clear_errors(spec, match):
@@ -42,6 +46,10 @@ def test_bad_objective_options_are_clear_errors(spec, match):
 def test_make_objective_by_name():
     assert isinstance(make_objective(None), Success)
     assert make_objective("fastest-above", floor=0.9).floor == 0.9
+    assert make_objective("fastest-above", floor=0.9).quantile is None
+    assert repr(make_objective("fastest-above", quantile=0.1)) == (
+        "FastestAbove(floor=0.95, quantile=0.1)"
+    )
     obj = Throughput()
     assert make_objective(obj) is obj
 
@@ -91,6 +99,46 @@ def test_objectives_choose_the_fast_way_that_succeeds(objective):
     assert (A[:, 1] <= 0.1).all() and (A[:, 0] <= 0.3).all()
     np.testing.assert_allclose(ctrl.cycle_time(S, A), 0.25 + A[:, 1], rtol=0.05)
     assert (ctrl.success_probability(S, A) > 0.8).all()
+
+
+def test_credible_bound_puts_the_lower_bound_on_the_floor():
+    # The same throws, the floor on the mean and on the 10% quantile of P(success).
+    S = np.linspace(-0.2, 0.2, 9)
+    floor = 0.8
+    chosen = {}
+    for name, extra in (("mean", ""), ("bound", ",quantile=0.1")):
+        ctrl = _two_ways_controller(f"gp:objective=fastest-above,floor={floor}{extra}")
+        A = ctrl.best_many(S, rng=np.random.default_rng(1))
+        X = torch.as_tensor(wide_space().joint_unit(S[:, None], A))
+        with torch.no_grad():
+            lower, _ = ctrl.model.interval(X, level=0.8)
+        chosen[name] = (lower.numpy(), ctrl.success_probability(S, A), A)
+    lower, p, A = chosen["bound"]
+    assert (lower >= floor - 0.01).all()  # the bound meets the floor, not only the mean
+    # Still the way that lands (t <= 0.3 s), mostly the short move (an edge context, with
+    # fewer throws near it, may take a longer one it is surer of).
+    assert (A[:, 0] <= 0.3).all() and np.median(A[:, 1]) <= 0.1
+    lower_mean, p_mean, _ = chosen["mean"]
+    assert lower.mean() > lower_mean.mean() and p.mean() > p_mean.mean()
+
+
+def test_credible_bound_leaves_an_exploratory_value_alone():
+    from bothrow.acquisition.ucb import LatentUCB
+
+    ctrl = _two_ways_controller("gp:objective=fastest-above")
+    X = torch.as_tensor(wide_space().joint_unit([[0.0], [0.1]], [[0.1, 0.2, 0.06]] * 2))
+    ucb = LatentUCB(ctrl.model, 1.0)
+    values = [
+        ObjectiveValue(ucb, "latent", obj, ctrl.model.cycle)(X[:, None, :])
+        for obj in (FastestAbove(0.9), FastestAbove(0.9, quantile=0.1))
+    ]
+    torch.testing.assert_close(values[0], values[1])
+
+
+def test_credible_bound_needs_a_model_with_a_band():
+    ctrl = _two_ways_controller("paper:objective=fastest-above,quantile=0.1")
+    with pytest.raises(InvalidInput, match="quantile=0.1 needs a model with a credible band"):
+        ctrl.best(0.0)
 
 
 def test_objective_value_wraps_a_latent_acquisition():

@@ -56,11 +56,15 @@ class ThroughputStudyConfig:
         objectives: Objectives run (success, throughput, fastest-above).
         preset: Preset spec every objective is added to.
         floor: fastest-above's success floor.
+        quantile: fastest-above's credible bound (0: the mean success probability; else the
+            lower quantile the floor constrains, e.g. 0.1). Its runs are labelled
+            ``fastest-above q=0.1``, so runs of both kinds summarise side by side.
         space: The action box (a name of bothrow.space.SPACES).
         seeds: Seeds per simulator and objective.
         first_seed: First seed.
         throws: Throws per run.
         early: Throws of the early window (success and sorted/min over them).
+        late: Throws of the late window (the last ones; exploration included).
         refit_every: Refit after this many known outcomes.
         eval_contexts: Fresh contexts the final greedy policy and the baselines are scored at.
         grid: Points per action dimension of the dense search (projectile).
@@ -74,11 +78,13 @@ class ThroughputStudyConfig:
     objectives: tuple[str, ...] = OBJECTIVES
     preset: str = "gp-ucb"
     floor: float = 0.95
+    quantile: float = 0.0
     space: str = "wide"
     seeds: int = 10
     first_seed: int = 0
     throws: int = 400
     early: int = 300
+    late: int = 100
     refit_every: int = 10
     eval_contexts: int = 200
     grid: int = 24
@@ -159,8 +165,14 @@ def run_one(
     early: int,
     refit_every: int,
     eval_contexts: int,
+    quantile: float = 0.0,
+    late: int = 100,
 ) -> dict[str, Any]:
-    """One learning run: every throw's outcome and cycle time, and the final greedy score."""
+    """One learning run: every throw's outcome and cycle time, and the final greedy score.
+
+    ``quantile`` (fastest-above only; 0: none) constrains that lower quantile of the success
+    probability to the floor; the run's ``objective`` label then says so.
+    """
     import torch
 
     from bothrow import Controller
@@ -168,8 +180,12 @@ def run_one(
     torch.set_num_threads(1)
     cell = _cell(sim, seed, space_name)
     spec = f"{preset}{',' if ':' in preset else ':'}objective={objective}"
+    label = objective
     if objective == "fastest-above":
         spec += f",floor={floor}"
+        if quantile:
+            spec += f",quantile={quantile}"
+            label = f"{objective} q={quantile:g}"
     ctrl = Controller.preset(spec, seed=seed, space=cell.space, refit_every=refit_every)
     codes, cycles = [], []
     start = time.perf_counter()
@@ -187,7 +203,7 @@ def run_one(
     c, t = np.asarray(codes, dtype=float), np.asarray(cycles, dtype=float)
     return {
         "sim": sim,
-        "objective": objective,
+        "objective": label,
         "seed": seed,
         "spec": spec,
         "codes": codes,
@@ -196,9 +212,10 @@ def run_one(
             "success": float(c[:early].mean()),
             "sorted_per_min": _rate(c[:early].sum(), t[:early].sum()),
         },
-        "last100": {
-            "success": float(c[-100:].mean()),
-            "sorted_per_min": _rate(c[-100:].sum(), t[-100:].sum()),
+        "late": {
+            "throws": min(late, len(c)),
+            "success": float(c[-late:].mean()),
+            "sorted_per_min": _rate(c[-late:].sum(), t[-late:].sum()),
         },
         "greedy": score(sim, S, A, space_name, 30_000 + seed),
         "greedy_action_mean": A.mean(axis=0).tolist(),
@@ -264,7 +281,7 @@ def summarise(runs: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
             if not group:
                 continue
             row: dict[str, Any] = {"seeds": len(group)}
-            for part in ("early", "last100", "greedy"):
+            for part in ("early", "late", "greedy"):
                 if part not in group[0]:
                     continue
                 for key in ("success", "sorted_per_min"):
@@ -277,11 +294,13 @@ def summarise(runs: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
     return out
 
 
-def table(summary: dict[str, dict[str, Any]], early: int, dense: dict[str, Any] | None) -> str:
+def table(
+    summary: dict[str, dict[str, Any]], early: int, dense: dict[str, Any] | None, late: int = 100
+) -> str:
     """The study's Markdown table."""
     head = (
         f"| world / policy | seeds | success, first {early} | sorted/min, first {early} "
-        "| success, last 100 | greedy success | greedy cycle ms | greedy sorted/min |"
+        f"| success, last {late} | greedy success | greedy cycle ms | greedy sorted/min |"
     )
     lines = [head, "|" + "---|" * 8]
 
@@ -294,7 +313,7 @@ def table(summary: dict[str, dict[str, Any]], early: int, dense: dict[str, Any] 
     for name, row in summary.items():
         lines.append(
             f"| {name} | {row['seeds']} | {f(row, 'early_success', True)} "
-            f"| {f(row, 'early_sorted_per_min')} | {f(row, 'last100_success', True)} "
+            f"| {f(row, 'early_sorted_per_min')} | {f(row, 'late_success', True)} "
             f"| {f(row, 'greedy_success', True)} | {1e3 * row.get('greedy_cycle_s', np.nan):.0f} "
             f"| {f(row, 'greedy_sorted_per_min')} |"
         )
@@ -376,8 +395,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             "seed": seed,
             "preset": cfg.preset,
             "floor": cfg.floor,
+            "quantile": cfg.quantile,
             "throws": cfg.throws,
             "early": cfg.early,
+            "late": cfg.late,
             "refit_every": cfg.refit_every,
             **common,
         }
@@ -399,7 +420,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     dense = dense_search(cfg.space, cfg.grid) if "projectile" in cfg.sims else None
     summary = summarise(runs)
     write_json(folder / "summary.json", {"policies": summary, "dense_search": dense})
-    text = table(summary, cfg.early, dense)
+    text = table(summary, cfg.early, dense, cfg.late)
     (folder / "table.md").write_text(text)
     paths = plot(runs, folder)
     if cfg.figures:

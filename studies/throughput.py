@@ -67,11 +67,12 @@ class ThroughputStudyConfig:
         late: Throws of the late window (the last ones; exploration included).
         refit_every: Refit after this many known outcomes.
         eval_contexts: Fresh contexts the final greedy policy and the baselines are scored at.
-        grid: Points per action dimension of the dense search (projectile).
+        grid: Points per action dimension of the dense search (projectile; 0: no search).
         workers: Worker processes (0: one per core).
         out: Output root.
         figures: Also copy the figures and table here (the docs' folder).
-        from_runs: Summarise and plot a runs.json written before instead of running.
+        from_runs: Summarise and plot runs.json files written before instead of running (one or
+            more, concatenated; a world, policy and seed given twice is taken once, the first).
     """
 
     sims: tuple[str, ...] = ("projectile", "rim")
@@ -91,7 +92,7 @@ class ThroughputStudyConfig:
     workers: int = 0
     out: str = "runs"
     figures: str = ""
-    from_runs: str = ""
+    from_runs: tuple[str, ...] = ()
 
 
 def _cell(sim: str, seed: int, space_name: str) -> Any:
@@ -272,6 +273,24 @@ def dense_search(space_name: str, grid: int, contexts: int = 41, seed: int = 0) 
     }
 
 
+def merged_runs(paths: Sequence[str]) -> list[dict[str, Any]]:
+    """The runs of several ``runs.json`` files, each (world, policy, seed) once (the first).
+
+    Learning runs come first, in file order, then the baselines, so the table lists the
+    objectives before the scripted policies however the files were split.
+    """
+    seen: set[tuple[str, str, int]] = set()
+    learnt, scripted = [], []
+    for path in paths:
+        for run in json.loads(Path(path).read_text()):
+            key = (run["sim"], run["objective"], int(run["seed"]))
+            if key in seen:
+                continue
+            seen.add(key)
+            (learnt if "codes" in run else scripted).append(run)
+    return learnt + scripted
+
+
 def summarise(runs: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
     """Mean and spread over seeds per simulator and objective (baselines included)."""
     out: dict[str, dict[str, Any]] = {}
@@ -380,6 +399,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     add_dataclass_arguments(parser, ThroughputStudyConfig)
     cfg = ThroughputStudyConfig(**vars(parser.parse_args(argv)))
     cfg.sims, cfg.objectives = tuple(cfg.sims), tuple(cfg.objectives)
+    cfg.from_runs = tuple(cfg.from_runs)
     for obj in cfg.objectives:
         if obj not in OBJECTIVES:
             raise SystemExit(f"unknown objective {obj!r}; known: {', '.join(OBJECTIVES)}")
@@ -407,7 +427,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         for seed in seeds
     ]
     if cfg.from_runs:
-        runs = json.loads(Path(cfg.from_runs).read_text())
+        runs = merged_runs(cfg.from_runs)
     else:
         runs = run_all(run_one, tasks, workers=cfg.workers or None)
         runs += [
@@ -417,7 +437,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             for seed in seeds
         ]
         write_json(folder / "runs.json", runs)
-    dense = dense_search(cfg.space, cfg.grid) if "projectile" in cfg.sims else None
+    dense = dense_search(cfg.space, cfg.grid) if "projectile" in cfg.sims and cfg.grid else None
     summary = summarise(runs)
     write_json(folder / "summary.json", {"policies": summary, "dense_search": dense})
     text = table(summary, cfg.early, dense, cfg.late)

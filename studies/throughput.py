@@ -273,6 +273,13 @@ def dense_search(space_name: str, grid: int, contexts: int = 41, seed: int = 0) 
     }
 
 
+def _policy_order(label: str) -> tuple[int, str]:
+    """The objectives in :data:`OBJECTIVES` order (their variants after each), then baselines."""
+    names = (*OBJECTIVES, *BASELINES)
+    base = label.split(" ")[0]
+    return (names.index(base) if base in names else len(names), label)
+
+
 def merged_runs(paths: Sequence[str]) -> list[dict[str, Any]]:
     """The runs of several ``runs.json`` files, each (world, policy, seed) once (the first).
 
@@ -295,7 +302,7 @@ def summarise(runs: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
     """Mean and spread over seeds per simulator and objective (baselines included)."""
     out: dict[str, dict[str, Any]] = {}
     for sim in dict.fromkeys(r["sim"] for r in runs):
-        for obj in dict.fromkeys(r["objective"] for r in runs):
+        for obj in sorted(dict.fromkeys(r["objective"] for r in runs), key=_policy_order):
             group = [r for r in runs if r["sim"] == sim and r["objective"] == obj]
             if not group:
                 continue

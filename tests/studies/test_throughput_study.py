@@ -32,6 +32,7 @@ def _scripted(seed: int) -> dict:
 def test_files_merge_once_per_world_policy_and_seed(tmp_path):
     a = [_learnt("fastest-above", 0, [1, 0]), _learnt("fastest-above", 1, [1, 1]), _scripted(0)]
     b = [_learnt("fastest-above q=0.1", 0, [1, 1]), _scripted(0), _scripted(1)]
+    b.append(_learnt("success", 0, [1, 1]))
     again = [_learnt("fastest-above", 0, [0, 0])]  # the same run again: the first is kept
     paths = []
     for name, runs in (("a", a), ("b", b), ("c", again)):
@@ -42,11 +43,13 @@ def test_files_merge_once_per_world_policy_and_seed(tmp_path):
         ("fastest-above", 0),
         ("fastest-above", 1),
         ("fastest-above q=0.1", 0),
+        ("success", 0),
         ("pick-and-place", 0),
         ("pick-and-place", 1),
     ]
     summary = summarise(runs)
-    assert list(summary) == [
+    assert list(summary) == [  # in the objectives' order, whatever the files' order
+        "projectile/success",
         "projectile/fastest-above",
         "projectile/fastest-above q=0.1",
         "projectile/pick-and-place",

@@ -287,7 +287,8 @@ def merged_runs(paths: Sequence[str]) -> list[dict[str, Any]]:
     objectives before the scripted policies however the files were split.
     """
     seen: set[tuple[str, str, int]] = set()
-    learnt, scripted = [], []
+    learnt: list[dict[str, Any]] = []
+    scripted: list[dict[str, Any]] = []
     for path in paths:
         for run in json.loads(Path(path).read_text()):
             key = (run["sim"], run["objective"], int(run["seed"]))

@@ -356,7 +356,10 @@ def table(
 
 
 def plot(runs: list[dict[str, Any]], folder: Path, window: int = 50) -> list[Path]:
-    """Running sorted/min and success rate over the throws, per simulator (PNG files)."""
+    """Running sorted/min and success rate over the throws, per simulator (PNG files).
+
+    The running window is ``window`` throws, or a quarter of the runs' throws if shorter.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -365,13 +368,15 @@ def plot(runs: list[dict[str, Any]], folder: Path, window: int = 50) -> list[Pat
     paths = []
     for sim in dict.fromkeys(r["sim"] for r in runs):
         fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
-        for obj in dict.fromkeys(r["objective"] for r in runs if "codes" in r):
+        learnt = dict.fromkeys(r["objective"] for r in runs if "codes" in r)
+        for obj in sorted(learnt, key=_policy_order):
             group = [r for r in runs if r["sim"] == sim and r["objective"] == obj]
             if not group:
                 continue
             c = np.asarray([r["codes"] for r in group], dtype=float)
             t = np.asarray([r["cycles"] for r in group], dtype=float)
-            window = min(window, c.shape[1])
+            # A quarter of a short run at most, so the curve shows the learning.
+            window = min(window, max(1, c.shape[1] // 4))
             kernel = np.ones(window)
             succ = np.asarray([np.convolve(x, kernel, "valid") for x in c])
             secs = np.asarray([np.convolve(x, kernel, "valid") for x in t])

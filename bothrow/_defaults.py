@@ -7,7 +7,10 @@ second.
 
 from __future__ import annotations
 
-__all__ = ["MAX_STALENESS"]
+__all__ = ["MAX_STALENESS", "STALENESS_FRACTION"]
 
 #: See :data:`bothrow.loop.DEFAULT_MAX_STALENESS`.
 MAX_STALENESS = 8
+
+#: See :data:`bothrow.loop.DEFAULT_STALENESS_FRACTION`.
+STALENESS_FRACTION: float | None = None

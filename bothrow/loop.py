@@ -66,11 +66,13 @@ if TYPE_CHECKING:
 
 __all__ = [
     "DEFAULT_MAX_STALENESS",
+    "DEFAULT_STALENESS_FRACTION",
     "PHASES",
     "TABLE_MIN_DECISIONS",
     "LoopStats",
     "Paced",
     "Refitter",
+    "allowed_lag",
     "interrupt_after_throw",
     "resume_adaptation",
     "run",
@@ -79,10 +81,15 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 #: Default staleness bound: a decision uses a model at most this many known outcomes behind the
-#: log. On ``sim:projectile`` with ``gp-ucb`` (100 throws, docs/online.md) 8 learnt as well as
-#: refitting after every throw (``--refit sync``) in a fraction of its wall time, while a real
-#: cell (a throw a second, refits well under a second) stays far below it and never waits.
+#: log. A real cell (a throw a second, refits well under a second) stays far below it and never
+#: waits; a simulator that throws as fast as it can is held to it (docs/online.md).
 DEFAULT_MAX_STALENESS = _defaults.MAX_STALENESS
+
+#: Default relative staleness bound (None: the absolute bound alone). A relative bound
+#: ``fraction`` lets a model fitted on ``n`` outcomes lag at most ``max(1, floor(fraction * n))``
+#: of them (and at most the absolute bound); 1/32 held the 100-throw simulated run to a lag of
+#: 1-3 and learnt less than the absolute bound there (docs/online.md), so it is not the default.
+DEFAULT_STALENESS_FRACTION = _defaults.STALENESS_FRACTION
 
 #: A synchronous refit tabulates its model only when the schedule lets the model make at least
 #: this many decisions (``refit_every >= TABLE_MIN_DECISIONS``): a 101-context table of
@@ -114,7 +121,9 @@ class LoopStats:
         stopped: Why the loop ended: ``"budget"``, ``"interrupted"``, ``"cell"`` (the cell
             ran out of objects) or ``""`` while running.
         window: Size of the running success-rate window.
-        max_staleness: The staleness bound in force (None: unbounded).
+        max_staleness: The absolute staleness bound (None: none).
+        lag_bound: The bound in force at the last decision, the relative bound included
+            (:func:`allowed_lag`; None: unbounded).
         backlog: Known outcomes the model of the last decision had not been fitted on.
         max_backlog: Largest backlog of any decision of this session.
         waits: Decisions that waited for a refit at the staleness bound.
@@ -143,6 +152,7 @@ class LoopStats:
     stopped: str = ""
     window: int = 50
     max_staleness: int | None = None
+    lag_bound: int | None = None
     backlog: int = 0
     max_backlog: int = 0
     waits: int = 0
@@ -185,7 +195,7 @@ class LoopStats:
         of = f"/{total}" if total else ""
         rate = self.running_success_rate
         refit = "-" if self.last_refit_s is None else f"{self.last_refit_s:.2f} s"
-        bound = "" if self.max_staleness is None else f"/{self.max_staleness}"
+        bound = "" if self.lag_bound is None else f"/{self.lag_bound}"
         return (
             f"run {self.run_id} throw {self.last_seq}{of}: success (last {self.window}) "
             f"{'-' if math.isnan(rate) else f'{100 * rate:.0f}%'}, misses {self.misses}, "
@@ -272,6 +282,7 @@ class Refitter:
         self._thread: threading.Thread | None = None
         self._results: list[_Fit] = []
         self._pending = False
+        self._closing = False
         self._lock = threading.Lock()
         self.installed: _Fit | None = None
         self.fits = 0
@@ -315,7 +326,7 @@ class Refitter:
             self._work(n, seed)
 
     def _tabulate_now(self) -> bool:
-        if not self.table:
+        if not self.table or self._closing:
             return False
         if self.background:
             return not self._pending
@@ -411,9 +422,11 @@ class Refitter:
     def close(self) -> None:
         """Drop a pending request and wait for the running fit to end (it is not installed).
 
-        Called when the loop ends, so that no fit outlives the loop.
+        Called when the loop ends, so that no fit outlives the loop; a fit that ends after
+        this builds no decision table (nothing would use it).
         """
         self._pending = False
+        self._closing = True
         thread = self._thread
         if thread is not None and thread.is_alive():
             log.info("waiting for the refit in progress to end")
@@ -553,6 +566,34 @@ def _sync(stats: LoopStats, refitter: Refitter) -> None:
         stats.table = None if fit.table is None else fit.table.summary()
 
 
+def allowed_lag(n: int, max_staleness: int | None, fraction: float | None) -> int | None:
+    """Known outcomes a deciding model may lag behind the log when ``n`` are known.
+
+    ``min(max_staleness, max(1, floor(fraction * n)))``: the relative bound tightens the
+    absolute one early on. ``max_staleness=None`` is unbounded (the loop never waits);
+    ``fraction=None`` leaves the absolute bound alone.
+
+    Example:
+        >>> [allowed_lag(n, 8, 1 / 32) for n in (0, 40, 64, 100, 256, 10_000)]
+        [1, 1, 2, 3, 8, 8]
+        >>> allowed_lag(5, 0, 1 / 32), allowed_lag(100, None, 1 / 32), allowed_lag(100, 8, None)
+        (0, None, 8)
+    """
+    if max_staleness is None or fraction is None:
+        return max_staleness
+    return min(int(max_staleness), max(1, math.floor(float(fraction) * max(int(n), 0))))
+
+
+def _check_fraction(fraction: Any) -> float | None:
+    if fraction is None:
+        return None
+    if isinstance(fraction, bool) or not isinstance(fraction, (int, float, np.floating)):
+        raise InvalidInput(f"staleness_fraction={fraction!r} must be a number in (0, 1] or None")
+    if not 0.0 < float(fraction) <= 1.0:
+        raise InvalidInput(f"staleness_fraction={fraction!r} must be in (0, 1] (or None)")
+    return float(fraction)
+
+
 def _check_staleness(max_staleness: Any) -> int | None:
     if max_staleness is None:
         return None
@@ -646,6 +687,7 @@ def run(
     wait_at_end: bool = False,
     window: int = 50,
     max_staleness: int | None = DEFAULT_MAX_STALENESS,
+    staleness_fraction: float | None = DEFAULT_STALENESS_FRACTION,
     detector: BernoulliCusum | None = None,
     adapt: str | None = DEFAULT_ADAPT,
 ) -> LoopStats:
@@ -672,6 +714,10 @@ def run(
         max_staleness: The most known outcomes a deciding model may be behind the log; at the
             bound the loop waits for the refit in flight (None: never wait). A bound below
             ``refit_every - 1`` acts as ``refit_every - 1``, the schedule's own lag.
+        staleness_fraction: The relative bound: a model fitted on ``n`` outcomes (since the
+            training window's start) may lag at most ``max(1, floor(fraction * n))`` of them,
+            and at most ``max_staleness`` (see :func:`allowed_lag`; None: the absolute bound
+            alone; no effect when ``max_staleness`` is None).
         detector: The change test (:class:`~bothrow.drift.BernoulliCusum` with its defaults
             when None), fed each known outcome with the deciding model's prediction.
         adapt: What to do when it detects a change (each detection is logged in the store
@@ -683,13 +729,15 @@ def run(
         The session's :class:`LoopStats`.
 
     Raises:
-        InvalidInput: For a negative budget or a bad ``max_staleness``.
+        InvalidInput: For a negative budget or a bad ``max_staleness`` or
+            ``staleness_fraction``.
         BothrowError: From the cell (a hardware error) or the store; every throw recorded
             before it stays recorded.
     """
     if throws is not None and int(throws) < 0:
         raise InvalidInput(f"throws={throws!r} must be >= 0")
     bound = _check_staleness(max_staleness)
+    fraction = _check_fraction(staleness_fraction)
     if adapt is not None and adapt not in ADAPTATIONS:
         raise InvalidInput(f"adapt={adapt!r} is not one of {', '.join(ADAPTATIONS)} (or None)")
     if adapt is not None and detector is None:
@@ -738,21 +786,25 @@ def run(
                 stats.stopped = "cell"
                 break
             known = int(controller.n_observations)
-            if every and bound is not None and known - stats.model_n > bound:
+            lag = allowed_lag(known - int(controller.window_start), bound, fraction)
+            if lag is not None:
+                lag = max(lag, every - 1)  # the schedule's own lag: no refit could be nearer
+            stats.lag_bound = lag
+            if every and lag is not None and known - stats.model_n > lag:
                 if not told:
                     log.info(
                         "the model is %d known outcomes behind the log (bound %d): waiting "
                         "for the refit in flight (the cell throws faster than the model refits)",
                         known - stats.model_n,
-                        bound,
+                        lag,
                     )
                     told = True
-                waited = refitter.wait_for(known - bound)
+                waited = refitter.wait_for(known - lag)
                 _sync(stats, refitter)
                 stats.waits += 1
                 stats.wait_s += waited
                 refit_s += waited
-                log.debug("waited %.3f s for a model on >= %d throws", waited, known - bound)
+                log.debug("waited %.3f s for a model on >= %d throws", waited, known - lag)
             started = time.time()
             t0 = time.perf_counter()
             model = controller.model

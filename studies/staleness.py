@@ -11,11 +11,10 @@ contexts, as in the sample-efficiency study), the models installed, the waits at
 the wall time and the process's CPU time (every thread's).
 
 Variants are the command's own options (:data:`VARIANTS`): ``default`` (no option: background
-refits, the default bound) and ``sync`` (``--refit sync``), and, to find where a gap between
+refits, the default bounds) and ``sync`` (``--refit sync``), and, to find where a gap between
 them comes from, ``sync-every-8`` (synchronous refits after every 8 known outcomes: a model up
-to 7 outcomes old and an eighth of the refits, deterministic), ``sync-every-8-steps`` (the
-same with 8 times the optimisation steps per refit, ``warm_maxiter=80``: as many steps as
-``sync`` in all) and ``default-no-table``.
+to 7 outcomes old, deterministic), ``relative`` (``--staleness-fraction 1/32``: the relative
+bound too) and ``default-no-table``.
 
 Each run's result is kept in the study's folder (``run-VARIANT-seedN.json``): the same
 command run again in the same folder resumes where it stopped.
@@ -57,14 +56,7 @@ VARIANTS: dict[str, tuple[str, ...]] = {
     "default": (),
     "sync": ("--refit", "sync"),
     "sync-every-8": ("--refit", "sync", "--refit-every", "8"),
-    "sync-every-8-steps": (
-        "--refit",
-        "sync",
-        "--refit-every",
-        "8",
-        "--preset",
-        "gp-ucb:warm_maxiter=80",
-    ),
+    "relative": ("--staleness-fraction", "1/32"),
     "default-no-table": ("--no-table",),
 }
 
@@ -82,7 +74,7 @@ class StalenessStudyConfig:
         eval_contexts: Fixed contexts the final greedy policy is scored at.
         workers: Worker processes (1: one run after another, for comparable wall times).
         out: Output root.
-        from_runs: Summarise a runs.json written before instead of running.
+        from_runs: Summarise the runs saved in this folder (its run-*.json) instead of running.
     """
 
     variants: tuple[str, ...] = ("default", "sync")
@@ -149,6 +141,7 @@ def learn_run(argv: Sequence[str], observe: Any = None) -> tuple[Any, Any, Any]:
             table_size=int(config["table_size"]),
             seed=learn._derived_seed(seed, run_id, 1, 3),
             max_staleness=config["max_staleness"],
+            staleness_fraction=config["staleness_fraction"],
             adapt=None if config["adapt"] == "off" else config["adapt"],
             progress=progress,
         )
@@ -272,7 +265,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise SystemExit(f"unknown variant {v!r}: one of {', '.join(VARIANTS)}")
     if cfg.from_runs:
         out = Path(cfg.from_runs)
-        runs = json.loads((out / "runs.json").read_text())
+        runs = [json.loads(p.read_text()) for p in sorted(out.glob("run-*.json"))]
+        runs.sort(key=lambda r: (r["seed"], list(VARIANTS).index(r["variant"])))
     else:
         out = output_dir(cfg.out, "staleness")
         write_json(out / "config.json", asdict(cfg))

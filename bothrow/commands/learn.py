@@ -45,7 +45,7 @@ def default_preset() -> str:
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``learn`` subcommand."""
-    from bothrow._defaults import MAX_STALENESS
+    from bothrow._defaults import MAX_STALENESS, STALENESS_FRACTION
     from bothrow.commands._common import add_preset_argument
 
     p = sub.add_parser(
@@ -93,6 +93,16 @@ def register(sub: argparse._SubParsersAction) -> None:
         help=(
             "a decision uses a model at most K known outcomes behind the log; at the bound the "
             f"loop waits for the refit in flight (default {MAX_STALENESS}; 'none': never wait)"
+        ),
+    )
+    p.add_argument(
+        "--staleness-fraction",
+        type=_fraction,
+        default=argparse.SUPPRESS,
+        metavar="F",
+        help=(
+            "and a model fitted on n outcomes lags at most max(1, F*n) of them (e.g. 1/32; "
+            f"default {STALENESS_FRACTION or 'none'}: the absolute bound alone)"
         ),
     )
     p.add_argument(
@@ -157,6 +167,29 @@ def _default_staleness() -> int:
     return MAX_STALENESS
 
 
+def _default_fraction() -> float | None:
+    from bothrow._defaults import STALENESS_FRACTION
+
+    return STALENESS_FRACTION
+
+
+def _fraction(text: str) -> float | None:
+    if text.strip().lower() == "none":
+        return None
+    try:
+        num, _, den = text.partition("/")
+        f = float(num) / float(den) if den else float(num)
+    except (ValueError, ZeroDivisionError):
+        raise argparse.ArgumentTypeError(
+            f"--staleness-fraction {text!r} is not a number in (0, 1] (e.g. 0.05 or 1/32) or 'none'"
+        ) from None
+    if not 0.0 < f <= 1.0:
+        raise argparse.ArgumentTypeError(
+            f"--staleness-fraction {text!r} must be in (0, 1] (or 'none')"
+        )
+    return f
+
+
 def _staleness(text: str) -> int | None:
     if text.strip().lower() == "none":
         return None
@@ -210,6 +243,7 @@ def _config(args: argparse.Namespace, preset: str) -> dict[str, Any]:
         "table": not args.no_table,
         "table_size": args.table_size,
         "max_staleness": getattr(args, "max_staleness", _default_staleness()),
+        "staleness_fraction": getattr(args, "staleness_fraction", _default_fraction()),
         "adapt": args.adapt,
         "pace": args.pace,
         "warm_start": args.warm_start,
@@ -222,7 +256,7 @@ def status(stats: Any) -> str:
     import math
 
     rate = stats.running_success_rate
-    bound = "" if stats.max_staleness is None else f"/{stats.max_staleness}"
+    bound = "" if stats.lag_bound is None else f"/{stats.lag_bound}"
     return (
         f"success {'-' if math.isnan(rate) else f'{100 * rate:.0f}%'} (last {stats.window}), "
         f"misses {stats.misses}, refits {stats.refits}, backlog {stats.backlog}{bound}"
@@ -326,6 +360,8 @@ def _run(args: argparse.Namespace) -> int:
             config["throws"] = args.throws
         if hasattr(args, "max_staleness"):
             config["max_staleness"] = args.max_staleness
+        if hasattr(args, "staleness_fraction"):
+            config["staleness_fraction"] = args.staleness_fraction
         run_id: int | None = info.id
         first = info.last_seq + 1
     else:
@@ -427,6 +463,7 @@ def _run(args: argparse.Namespace) -> int:
                 table_size=int(config.get("table_size", 101)),
                 seed=_derived_seed(seed, run_id, first, 3),
                 max_staleness=config.get("max_staleness", _default_staleness()),
+                staleness_fraction=config.get("staleness_fraction", _default_fraction()),
                 adapt=None if adapt == "off" else adapt,
                 stop=stop,
                 progress=progress,

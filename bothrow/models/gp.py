@@ -180,7 +180,10 @@ class GPClassifier(ApproximateGPyTorchModel, SuccessModel):
         max_inducing: Inducing-point cap ``M`` (cost per fit ``O(n M^2)``).
         kernel: ``"matern"`` (Matern-5/2, default) or ``"rbf"``.
         maxiter: L-BFGS-B iteration cap of a fit from the prior.
-        warm_maxiter: Iteration cap of a warm-started refit.
+        warm_maxiter: Iteration cap of a warm-started refit, per outcome added since the model
+            it starts from (at most ``maxiter``): a refit after every throw runs up to
+            ``warm_maxiter`` steps, one after ``k`` new throws up to ``k`` times as many, so
+            the hyper-parameters get the same optimisation whatever the refit schedule.
 
     Example:
         >>> import torch
@@ -313,7 +316,10 @@ class GPClassifier(ApproximateGPyTorchModel, SuccessModel):
         offset = None if offset is None else offset.detach()
         mll = VariationalELBO(new.likelihood, gp, num_data=X.shape[0])
         mll.train()
-        maxiter = self.warm_maxiter if self._fitted else self.maxiter
+        maxiter = self.maxiter
+        if self._fitted:
+            added = _added_rows(self.train_inputs[0], X)
+            maxiter = min(self.maxiter, self.warm_maxiter * max(1, added))
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", OptimizationWarning)
             params = {k: p for k, p in mll.named_parameters() if p.requires_grad}
@@ -635,6 +641,18 @@ class TransferGP(GPClassifier):
         new = self._fit_into(make, X, y)
         assert isinstance(new, TransferGP)
         return new
+
+
+def _added_rows(old: Tensor, new: Tensor) -> int:
+    """Rows of ``new`` after the last row of ``old`` (all of them when it is not in ``new``).
+
+    The training data only grows at its end (a window drops rows at its start), so these are
+    the outcomes added since the model fitted on ``old``.
+    """
+    if old.shape[0] == 0 or old.shape[1] != new.shape[1]:
+        return int(new.shape[0])
+    hits = torch.nonzero((new == old[-1]).all(-1)).flatten()
+    return int(new.shape[0]) if hits.numel() == 0 else int(new.shape[0]) - 1 - int(hits[-1])
 
 
 @torch.no_grad()

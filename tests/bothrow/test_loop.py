@@ -8,7 +8,7 @@ import torch
 
 from bothrow import Controller
 from bothrow.errors import FitWarning, InvalidInput
-from bothrow.loop import Paced, Refitter, interrupt_after_throw, run
+from bothrow.loop import Paced, Refitter, allowed_lag, interrupt_after_throw, run
 from bothrow.store import Store
 from bothrow.table import build_table, tabulated_acquisitions
 from bothrow.types import Outcome
@@ -283,12 +283,35 @@ class GatedFitController(Controller):
         return super().fit_model(X, y, seed, n)
 
 
+def test_a_fit_that_ends_after_close_builds_no_table(monkeypatch):
+    import bothrow.loop
+
+    built = []
+    monkeypatch.setattr(bothrow.loop, "build_table", lambda *a, **k: built.append(a))
+    base, cell, rng = _paper(seed=5), ProjectileCell(seed=5), np.random.default_rng(1)
+    ctrl = GatedFitController(base.space, base.model, base.acquisition, refit_every=0, seed=5)
+    for _ in range(6):
+        s = cell.next_object()
+        a = ctrl.space.action.sample(rng)
+        ctrl.observe(s, a, cell.throw(s, a))
+    ref = Refitter(ctrl, seed=0, table=True, table_size=5)
+    ref.request()  # held until close() waits for it; no newer request is pending then
+    ref.close()
+    assert ref.installed is None and built == []
+
+
 @pytest.mark.parametrize("k", [2, 4], ids=["K=2", "K=4"])
 def test_slow_refit_makes_the_loop_wait_exactly_at_the_bound(store, k):
     base = _paper(seed=9, refit_every=1)
     ctrl = GatedFitController(base.space, base.model, base.acquisition, refit_every=1, seed=9)
     stats = run(
-        ProjectileCell(seed=9), ctrl, store, throws=3 * (k + 2), table=False, max_staleness=k
+        ProjectileCell(seed=9),
+        ctrl,
+        store,
+        throws=3 * (k + 2),
+        table=False,
+        max_staleness=k,
+        staleness_fraction=None,
     )
     recs = store.throws(stats.run_id)
     backlog = [r.backlog for r in recs]
@@ -304,6 +327,36 @@ def test_slow_refit_makes_the_loop_wait_exactly_at_the_bound(store, k):
     known_before = np.cumsum([0] + [r.outcome != -1 for r in recs])[:-1]
     assert np.all(known_before - np.array([r.model_n for r in recs]) <= k)
     assert all(ctrl.space.action.contains(np.array(r.action)) for r in recs)
+
+
+def test_the_relative_bound_holds_a_young_model_closer_to_the_log(store):
+    base = _paper(seed=11, refit_every=1)
+    ctrl = GatedFitController(base.space, base.model, base.acquisition, refit_every=1, seed=11)
+    stats = run(
+        ProjectileCell(seed=11),
+        ctrl,
+        store,
+        throws=20,
+        table=False,
+        max_staleness=3,
+        staleness_fraction=0.25,
+    )
+    recs = store.throws(stats.run_id)
+    backlog = [r.backlog for r in recs]
+    # Throw j is decided with j - 1 known outcomes: a lag of at most max(1, (j - 1) // 4),
+    # and at most 3; every fit is held until the loop waits, so the backlog meets the bound.
+    bounds = [allowed_lag(j, 3, 0.25) for j in range(20)]
+    assert bounds[:8] == [1] * 8 and bounds[8:12] == [2] * 4 and bounds[12:] == [3] * 8
+    assert all(b <= bound for b, bound in zip(backlog, bounds, strict=True))
+    assert max(backlog[:8]) == 1 and max(backlog[8:12]) == 2 and max(backlog[12:]) == 3
+    assert stats.lag_bound == 3 and stats.waits >= 5
+    assert all(ctrl.space.action.contains(np.array(r.action)) for r in recs)
+
+
+@pytest.mark.parametrize("bad", [0.0, 1.5, -0.1, True, "1/32"], ids=str)
+def test_bad_staleness_fraction_is_refused(store, bad):
+    with pytest.raises(InvalidInput, match="staleness_fraction="):
+        run(ProjectileCell(seed=0), _paper(), store, throws=1, staleness_fraction=bad)
 
 
 def test_unbounded_staleness_never_waits(store):

@@ -7,7 +7,7 @@ import torch
 
 from bothrow.errors import InvalidInput
 from bothrow.models import GPClassifier
-from bothrow.models.gp import TransferGP, farthest_point_subset
+from bothrow.models.gp import TransferGP, _added_rows, farthest_point_subset
 
 
 def _boundary_data(n: int, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
@@ -82,13 +82,24 @@ def test_credible_band_brackets_and_widens_with_level(fitted):
 
 
 def test_fitted_returns_a_new_model_and_leaves_self_unchanged(fitted):
-    X, y = _boundary_data(121, seed=5)
+    X, y = _boundary_data(121)  # the fixture's 120 throws and one more
     probe = torch.rand(5, 2, generator=torch.Generator().manual_seed(4), dtype=torch.float64)
     before = fitted.probability(probe).detach().clone()
     refit = fitted.fitted(X, y)
     assert refit is not fitted
     assert torch.equal(fitted.probability(probe).detach(), before)
     assert refit.fit_info["steps"] <= refit.warm_maxiter
+
+
+def test_a_refit_runs_warm_maxiter_steps_per_outcome_added():
+    X, y = _boundary_data(48)
+    assert _added_rows(X[:40], X) == 8 and _added_rows(X[:40], X[:40]) == 0
+    assert _added_rows(X[:40], X[4:]) == 8  # a data window that dropped its first rows
+    assert _added_rows(X[:40], _boundary_data(48, seed=3)[0]) == 48  # other data
+    first = GPClassifier(dim=2, warm_maxiter=1).fitted(X[:40], y[:40])
+    one, eight = first.fitted(X[:41], y[:41]), first.fitted(X, y)
+    assert one.fit_info["steps"] <= 1
+    assert 1 < eight.fit_info["steps"] <= 8
 
 
 def test_warm_start_continues_from_the_previous_posterior():

@@ -121,6 +121,7 @@ def test_learn_bounds_staleness_and_runs_shows_the_time_split(tmp_path, capsys):
     with Store(db) as st:
         recs = st.throws(1)
         assert st.run(1).config["max_staleness"] == 3
+        assert st.run(1).config["staleness_fraction"] is None  # the absolute bound alone
     assert all(r.backlog is not None and r.backlog <= 3 for r in recs)
     assert main(["runs", "--store", str(db), "--json"]) == 0
     (row,) = json.loads(capsys.readouterr().out)
@@ -130,6 +131,10 @@ def test_learn_bounds_staleness_and_runs_shows_the_time_split(tmp_path, capsys):
     with pytest.raises(SystemExit):
         _learn(db, "--max-staleness", "-1")
     assert "--max-staleness '-1' must be >= 0" in capsys.readouterr().err
+    for bad, why in (("2", "must be in (0, 1]"), ("1/0", "is not a number"), ("x", "is not a")):
+        with pytest.raises(SystemExit):
+            _learn(db, "--staleness-fraction", bad)
+        assert f"--staleness-fraction {bad!r} {why}" in capsys.readouterr().err
 
 
 def test_a_second_learner_on_a_leased_run_is_refused_before_it_throws(tmp_path, capsys):

@@ -138,6 +138,8 @@ def test_sigint_stops_cleanly_after_the_current_throw(store):
         if rec.seq == 3:
             os.kill(os.getpid(), signal.SIGINT)
 
+    # The handler in force before (Python's default, or SIG_IGN in a background job) comes back.
+    before = signal.getsignal(signal.SIGINT)
     with interrupt_after_throw(stop):
         stats = run(
             ProjectileCell(seed=8),
@@ -148,7 +150,7 @@ def test_sigint_stops_cleanly_after_the_current_throw(store):
             progress=progress,
         )
     assert stats.stopped == "interrupted" and store.n_throws(stats.run_id) == 3
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert signal.getsignal(signal.SIGINT) is before
 
 
 def test_bad_budget(store):

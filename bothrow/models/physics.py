@@ -355,8 +355,11 @@ class LandingPosterior:
 
         With ``paired`` (``theta`` of ``b`` rows), throw ``i`` under ``theta[i]``, shape ``b``.
         """
+        return self.success_of(*self.class_probabilities(X, theta, paired))
+
+    def success_of(self, short: Tensor, long: Tensor) -> Tensor:
+        """``P_phys(success)`` from the chances of landing short and long (outliers mixed in)."""
         eps = self.description.outlier_rate
-        short, long = self.class_probabilities(X, theta, paired)
         return (1.0 - eps) * (1.0 - short - long).clamp_min(0.0) + eps / 2.0
 
     def miss_sides(self, X: Tensor) -> tuple[Tensor, Tensor]:
@@ -560,8 +563,7 @@ class PhysicsGP(GPClassifier):
         def split(X: Tensor) -> tuple[Tensor, Tensor]:
             """Every drawn cell's probit mean and the share of its misses that land short."""
             short, long = post.class_probabilities(X, theta)
-            eps = self.description.outlier_rate
-            p = (1.0 - eps) * (1.0 - short - long).clamp_min(0.0) + eps / 2.0
+            p = post.success_of(short, long)
             miss = short + long
             share = torch.where(miss > _TINY_MISS, short / miss.clamp_min(_TINY_MISS), 0.5)
             return _probit(p), share

@@ -61,6 +61,11 @@ class Controller:
         max_data: Train on at most this many known outcomes, the most recent (0 or None: all). It
             bounds the cost of a refit however long the line runs (a fit is linear in the
             training-set size); the outcomes before the window stay in the log.
+        catch_up: Decide with the model conditioned on the known outcomes it was not fitted
+            on (:meth:`~bothrow.models.base.SuccessModel.conditioned`) when it is behind and no
+            decision table serves the decision: what the online loop does while a background
+            refit runs (:func:`bothrow.loop.run` switches it on). False (default) decides with
+            the model as fitted.
 
     Example:
         >>> ctrl = Controller.preset("paper", seed=0)
@@ -83,6 +88,7 @@ class Controller:
         floor: float | None = None,
         max_data: int | None = None,
         quantile: float | None = None,
+        catch_up: bool = False,
     ) -> None:
         if int(refit_every) < 0:
             raise InvalidInput(f"refit_every={refit_every!r} must be >= 0")
@@ -126,6 +132,14 @@ class Controller:
         self.failed_refits = 0
         #: Tabulated decisions for the current model (see :mod:`bothrow.table`), or None.
         self.table: Any = None
+        #: Whether decisions fold the outcomes the model lacks into it (see ``catch_up``).
+        self.catch_up = bool(catch_up)
+        #: Known outcomes (an index into the log) the current model was fitted on; None when
+        #: unknown (a model given to the constructor or installed without it).
+        self.model_n: int | None = None
+        self._caught: tuple[SuccessModel, int, int, SuccessModel] | None = None
+        #: Decisions made with a model conditioned on outcomes it lacked.
+        self.caught_up_decisions = 0
 
     # -- construction -------------------------------------------------------------------------
 
@@ -365,13 +379,20 @@ class Controller:
             return False
         self.last_refit_seconds = time.perf_counter() - start
         self.model = model
+        self.model_n = self.n_observations
         self.table = None
         self._next_model = None
         self.refit_count += 1
         log.debug("refit %s on %d throws in %.3f s", model.name, len(y), self.last_refit_seconds)
         return True
 
-    def install(self, model: SuccessModel, table: Any = None, seconds: float | None = None) -> None:
+    def install(
+        self,
+        model: SuccessModel,
+        table: Any = None,
+        seconds: float | None = None,
+        n: int | None = None,
+    ) -> None:
         """Swap in a model fitted elsewhere (a background refit), with its decision table.
 
         The table is cleared, then the model and the table assigned (each assignment is atomic);
@@ -382,9 +403,12 @@ class Controller:
             model: A fitted model (from :meth:`fit_model`).
             table: Its :class:`~bothrow.table.DecisionTable`, or None.
             seconds: How long the fit took.
+            n: The known outcomes it was fitted on (the snapshot ``training_data(n)``), so
+                that decisions can fold in the later ones (``catch_up``); None: unknown.
         """
         self.table = None
         self.model = model
+        self.model_n = None if n is None else int(n)
         self.table = table
         self._next_model = None
         self.refit_count += 1
@@ -398,6 +422,32 @@ class Controller:
         self.table = table
 
     # -- decisions ----------------------------------------------------------------------------
+
+    def decision_model(self) -> SuccessModel:
+        """The model a direct decision uses now.
+
+        The current model, or with :attr:`catch_up` and a model behind the log, that model
+        conditioned on the known outcomes after its fit (those inside the training window),
+        computed once per new outcome. A model that cannot be conditioned is used as it is.
+        """
+        model = self.model
+        if not self.catch_up or self.model_n is None or not model.is_fitted:
+            return model
+        start, end = self._window(None)
+        start = max(start, self.model_n)
+        if end <= start:
+            return model
+        cached = self._caught
+        if cached is not None and cached[0] is model and cached[1:3] == (start, end):
+            return cached[3]
+        X, y = self.training_data()
+        k = end - start
+        try:
+            conditioned = model.conditioned(X[-k:], y[-k:])
+        except NotImplementedError:
+            conditioned = model
+        self._caught = (model, start, end, conditioned)
+        return conditioned
 
     @single_threaded
     def _decide(
@@ -419,7 +469,10 @@ class Controller:
             if a_t is not None:
                 a = self.space.action.clip(self.space.action.from_unit(a_t))
                 return self.space.action.validate(a)
-        a_u = acquisition.choose(model, u, self.space.action.dim, rng)
+        decider = self.decision_model()
+        if decider is not model:
+            self.caught_up_decisions += 1
+        a_u = acquisition.choose(decider, u, self.space.action.dim, rng)
         a = self.space.action.clip(self.space.action.from_unit(a_u.numpy()))
         return self.space.action.validate(a)
 
@@ -453,7 +506,7 @@ class Controller:
         if not self.model.is_fitted:
             return self.space.action.sample(rng, S.shape[0])
         U = torch.as_tensor(self.space.context.to_unit(S), dtype=torch.float64)
-        A_u = acquisition.choose_many(self.model, U, self.space.action.dim, rng)
+        A_u = acquisition.choose_many(self.decision_model(), U, self.space.action.dim, rng)
         A = self.space.action.clip(self.space.action.from_unit(A_u.numpy()))
         return self.space.action.validate_batch(A)
 

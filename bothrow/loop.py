@@ -134,6 +134,8 @@ class LoopStats:
         detections: Changes of the cell detected in this session (:mod:`bothrow.drift`).
         adaptation: What the loop does after a detection (``transfer``, ``window``, ``none``;
             ``""`` when it does not test for changes).
+        caught_up: Decisions made with the model conditioned on outcomes it had not been
+            fitted on (see ``catch_up`` of :func:`run`).
     """
 
     run_id: int
@@ -162,6 +164,7 @@ class LoopStats:
     background_table_s: float = 0.0
     detections: list[Detection] = field(default_factory=list)
     adaptation: str = ""
+    caught_up: int = 0
     _recent: deque[int] = field(default_factory=deque, repr=False)
 
     @property
@@ -201,6 +204,7 @@ class LoopStats:
             f"{'-' if math.isnan(rate) else f'{100 * rate:.0f}%'}, misses {self.misses}, "
             f"unknown {self.unknown}, refits {self.refits} (last {refit}, n={self.model_n}), "
             f"backlog {self.backlog}{bound}, waited {self.waits}x ({self.wait_s:.1f} s)"
+            + (f", caught up {self.caught_up} decisions" if self.caught_up else "")
             + self._changes()
         )
 
@@ -411,7 +415,7 @@ class Refitter:
                     stacklevel=2,
                 )
             else:
-                self.controller.install(fit.model, fit.table, fit.seconds)
+                self.controller.install(fit.model, fit.table, fit.seconds, n=fit.n)
                 self.installed = fit
                 installed = True
                 log.debug("installed a model fitted on %d throws (%.2f s)", fit.n, fit.seconds)
@@ -690,6 +694,7 @@ def run(
     staleness_fraction: float | None = DEFAULT_STALENESS_FRACTION,
     detector: BernoulliCusum | None = None,
     adapt: str | None = DEFAULT_ADAPT,
+    catch_up: bool | None = None,
 ) -> LoopStats:
     """Run the online learning loop on ``cell`` until the budget is spent or it is stopped.
 
@@ -724,6 +729,10 @@ def run(
             either way): ``"transfer"`` (default) or ``"window"`` train from the estimated
             change on (see :meth:`~bothrow.controller.Controller.adapt`; the loop waits for
             that first fit), ``"none"`` only logs; None does not test for changes at all.
+        catch_up: While the model is behind the log, decide with it conditioned on the
+            outcomes it lacks (:attr:`~bothrow.controller.Controller.catch_up`; a decision
+            its table serves stays a lookup). None (default): with background refits only,
+            so that a synchronous schedule decides exactly as before.
 
     Returns:
         The session's :class:`LoopStats`.
@@ -748,6 +757,9 @@ def run(
     if seed is None:
         seed = int(controller.rng.integers(2**31))
     refitter = Refitter(controller, seed, table, table_size, tolerance, background, wait_for_table)
+    caller_catch_up = controller.catch_up
+    controller.catch_up = bool(background) if catch_up is None else bool(catch_up)
+    caught_before = controller.caught_up_decisions
     stats = LoopStats(
         run_id=int(run_id),
         first_seq=store.next_seq(run_id),
@@ -811,6 +823,7 @@ def run(
             model_n = stats.model_n if model.is_fitted else 0
             backlog = known - model_n
             action = controller.act(context)
+            stats.caught_up = controller.caught_up_decisions - caught_before
             t1 = time.perf_counter()
             outcome = Outcome.from_label(cell.throw(context, action))
             t2 = time.perf_counter()
@@ -903,5 +916,7 @@ def run(
             refitter.wait()
         refitter.close()
         _sync(stats, refitter)
+        controller.catch_up = caller_catch_up
+        stats.caught_up = controller.caught_up_decisions - caught_before
     log.info("loop ended (%s): %s", stats.stopped, stats.line())
     return stats

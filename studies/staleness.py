@@ -58,6 +58,7 @@ VARIANTS: dict[str, tuple[str, ...]] = {
     "sync-every-8": ("--refit", "sync", "--refit-every", "8"),
     "relative": ("--staleness-fraction", "1/32"),
     "default-no-table": ("--no-table",),
+    "no-catch-up": ("--no-catch-up",),
 }
 
 

@@ -15,9 +15,11 @@ A resumed run keeps its configuration (cell, preset, seed, schedule) and its seq
 and its controller is re-trained from the stored throws before the first decision.
 
 Refits run in the background; a decision never uses a model more than ``--max-staleness`` known
-outcomes behind the log (the loop waits for the refit in flight at the bound, and counts it). The
-progress line shows the backlog and the waits, and a second line splits the time per throw into
-decision, robot, detection, commit, refit and table build.
+outcomes behind the log (the loop waits for the refit in flight at the bound, and counts it), and
+a decision made while the model is behind folds the outcomes it lacks into it first
+(``--no-catch-up`` turns that off). The progress line shows the backlog and the waits, and a
+second line splits the time per throw into decision, robot, detection, commit, refit and table
+build.
 """
 
 from __future__ import annotations
@@ -116,6 +118,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         ),
     )
     p.add_argument("--no-table", action="store_true", help="never tabulate decisions")
+    p.add_argument(
+        "--no-catch-up",
+        action="store_true",
+        help=(
+            "decide with the model as fitted while a refit runs (default: with background "
+            "refits, fold the outcomes it lacks into it first)"
+        ),
+    )
     p.add_argument(
         "--table-size", type=_table_size, default=101, help="contexts in a decision table (>= 3)"
     )
@@ -241,6 +251,7 @@ def _config(args: argparse.Namespace, preset: str) -> dict[str, Any]:
         "refit_every": args.refit_every,
         "refit": args.refit,
         "table": not args.no_table,
+        "catch_up": not args.no_catch_up,
         "table_size": args.table_size,
         "max_staleness": getattr(args, "max_staleness", _default_staleness()),
         "staleness_fraction": getattr(args, "staleness_fraction", _default_fraction()),
@@ -465,6 +476,7 @@ def _run(args: argparse.Namespace) -> int:
                 max_staleness=config.get("max_staleness", _default_staleness()),
                 staleness_fraction=config.get("staleness_fraction", _default_fraction()),
                 adapt=None if adapt == "off" else adapt,
+                catch_up=None if config.get("catch_up", True) else False,
                 stop=stop,
                 progress=progress,
             )

@@ -196,6 +196,21 @@ class SuccessModel(Model, ABC):
         marginals of ``posterior(X)``, computed without building a posterior object.
         """
 
+    def conditioned(self, X: Tensor, y: Tensor) -> SuccessModel:
+        """This model with outcomes it was not fitted on folded in, without a refit.
+
+        What a decision uses while a refit is still running (the online loop's
+        :attr:`~bothrow.controller.Controller.catch_up`): the hyper-parameters stay, the
+        posterior moves by the new outcomes. A model that cannot do this raises
+        ``NotImplementedError`` (the controller then decides with the model as it is).
+
+        Args:
+            X: Inputs of the new outcomes, ``k x d`` (unit cube).
+            y: Their labels, ``k`` (0/1).
+        """
+        del X, y
+        raise NotImplementedError(f"model {self.name!r} cannot fold in outcomes without a refit")
+
     @property
     def num_outputs(self) -> int:
         """One output: the latent of the success probability."""

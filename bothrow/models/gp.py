@@ -26,6 +26,7 @@ The success probability averages the probit over the latent marginal:
 
 from __future__ import annotations
 
+import copy
 import logging
 import math
 import time
@@ -65,6 +66,9 @@ from bothrow.models.base import (
     normal_cdf,
     probit_probability,
 )
+
+#: ``log(1 / sqrt(2 pi))``.
+_LOG_PHI_CONST = -0.5 * math.log(2.0 * math.pi)
 
 __all__ = ["GPClassifier", "GPPriors", "TransferGP", "farthest_point_subset"]
 
@@ -419,6 +423,101 @@ class GPClassifier(ApproximateGPyTorchModel, SuccessModel):
             prior = kern(Xq, Xq, c["lengthscale"], c["outputscale"])  # batch x q x q
             covar = prior + Kq @ c["B"] @ Kq.mT
         return mean.reshape(shape), var.reshape(shape), covar
+
+    @torch.no_grad()
+    def conditioned(self, X: Tensor, y: Tensor) -> GPClassifier:
+        r"""This classifier with outcomes ``(X, y)`` folded in by assumed-density filtering.
+
+        The hyper-parameters stay; each new input joins the inducing points (with the
+        posterior the current ``q(u)`` implies for it, so nothing changes yet), then its
+        outcome updates the whitened posterior ``q(v) = N(m, S)`` as one probit observation of
+        ``f_j = c + w_j^T v``: with the predictive ``N(mu_j, s_j^2)``,
+        ``z = +-mu_j / sqrt(1 + s_j^2)`` (+ for a success) and ``r = phi(z) / Phi(z)``,
+
+        .. math::
+
+            m \leftarrow m + \alpha S w_j, \quad S \leftarrow S - \nu (S w_j)(S w_j)^T,
+            \quad \alpha = \pm \frac{r}{\sqrt{1 + s_j^2}}, \quad
+            \nu = \frac{r (z + r)}{1 + s_j^2},
+
+        the gradient and curvature of ``log Phi(+-mu_j / sqrt(1 + s_j^2))``: the exact
+        Gaussian projection of the posterior after the outcome. The next refit optimises
+        everything again; this is what a decision uses in between, while a refit that covers
+        these outcomes is still running. Costs ``O((M + k)^3)`` for ``k`` outcomes and ``M``
+        inducing points.
+
+        Args:
+            X: Inputs, ``k x d`` (unit cube).
+            y: Labels, ``k`` (0/1).
+
+        Returns:
+            A new classifier (this one unchanged) whose predictions, posterior and sample
+            paths include the outcomes; its :attr:`train_inputs` stay those of the fit.
+        """
+        X = as_tensor(X).reshape(-1, self.dim)
+        y = as_tensor(y).reshape(-1)
+        if X.shape[0] != y.shape[0]:
+            raise InvalidInput(f"conditioned needs as many labels as inputs, got {tuple(y.shape)}")
+        bad = ~((y == 0) | (y == 1))
+        if bool(bad.any()):
+            raise InvalidInput(f"labels must be 0 or 1, got {float(y[bad][0])!r}")
+        if X.shape[0] == 0 or not self._fitted:
+            return self
+        c = self._cache
+        kern = _matern52 if c["matern"] else _rbf
+        ls, os_ = c["lengthscale"], c["outputscale"]
+        jitter = self.model.variational_strategy.jitter_val
+        offset = self.prior_mean(X)
+        base = c["constant"] + (0.0 if offset is None else offset.detach())
+        base = base.expand(X.shape[0]) if base.ndim == 0 else base
+        Z, L, m = c["Z"], c["L"], c["m"]
+        S = c["Lq"] @ c["Lq"].mT
+        for j in range(X.shape[0]):
+            x = X[j : j + 1]
+            # x joins the inducing points: L of the larger K_ZZ gains the row (w, sqrt(d)), and
+            # q(v) the independent N(0, 1) coordinate the whitening gives the new point.
+            w = torch.linalg.solve_triangular(L, kern(Z, x, ls, os_), upper=False).squeeze(-1)
+            d = (os_ + jitter - w @ w).clamp_min(jitter)
+            M = Z.shape[0]
+            L_new = torch.zeros(M + 1, M + 1, dtype=L.dtype)
+            L_new[:M, :M] = L
+            L_new[M, :M] = w
+            L_new[M, M] = torch.sqrt(d)
+            S_new = torch.zeros(M + 1, M + 1, dtype=S.dtype)
+            S_new[:M, :M] = S
+            S_new[M, M] = 1.0
+            Z, L, S = torch.cat([Z, x]), L_new, S_new
+            m = torch.cat([m, m.new_zeros(1)])
+            w = L[M]  # f_j = c + w^T v: the new point's row of L
+            Sw = S @ w
+            mu = base[j] + w @ m
+            var = (w @ Sw).clamp_min(MIN_VARIANCE)
+            sign = 2.0 * float(y[j]) - 1.0
+            root = torch.sqrt(1.0 + var)
+            z = sign * mu / root
+            # phi(z) / Phi(z), stable far in the lower tail.
+            r = torch.exp(_LOG_PHI_CONST - 0.5 * z * z - torch.special.log_ndtr(z))
+            alpha = sign * r / root
+            nu = r * (z + r) / (1.0 + var)
+            m = m + alpha * Sw
+            S = S - nu * torch.outer(Sw, Sw)
+        S = 0.5 * (S + S.mT)
+        eye = torch.eye(S.shape[0], dtype=S.dtype)
+        Linv = torch.linalg.solve_triangular(L, eye, upper=False)
+        B = Linv.mT @ (S - eye) @ Linv
+        cache = dict(c)
+        cache.update(
+            Z=Z,
+            L=L,
+            m=m,
+            Lq=torch.linalg.cholesky(S + 1e-10 * eye),
+            alpha=torch.linalg.solve_triangular(L.mT, m.unsqueeze(-1), upper=True).squeeze(-1),
+            B=0.5 * (B + B.mT),
+        )
+        new = copy.copy(self)
+        new._cache = cache
+        new.fit_info = {**self.fit_info, "conditioned_on": int(X.shape[0])}
+        return new
 
     # botorch's GPyTorchModel and ApproximateGPyTorchModel order the arguments differently; this
     # follows the latter, the class this one derives from.

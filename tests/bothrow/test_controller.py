@@ -212,3 +212,64 @@ def test_max_data_trains_on_the_most_recent_outcomes_only():
     base = Controller.preset("paper", seed=0)
     with pytest.raises(InvalidInput, match="max_data=-1"):
         Controller(base.space, base.model, base.acquisition, max_data=-1)
+
+
+def _gp_behind(n_fit=20, n_more=5, seed=3):
+    """A ``gp`` controller fitted on ``n_fit`` throws that has seen ``n_more`` more since."""
+    cell = ProjectileCell(seed=seed)
+    ctrl = Controller.preset("gp", seed=seed, refit_every=0, max_inducing=32)
+    rng = np.random.default_rng(seed)
+    for _ in range(n_fit):
+        s = cell.next_object()
+        a = ctrl.space.action.sample(rng)
+        ctrl.observe(s, a, cell.throw(s, a))
+    ctrl.refit()
+    for _ in range(n_more):
+        s = cell.next_object()
+        a = ctrl.space.action.sample(rng)
+        ctrl.observe(s, a, cell.throw(s, a))
+    return ctrl, cell
+
+
+def test_catch_up_decides_with_the_model_conditioned_on_what_it_lacks():
+    ctrl, cell = _gp_behind()
+    assert ctrl.model_n == 20 and ctrl.n_observations == 25
+    # Off by default: decisions use the model as fitted.
+    assert ctrl.decision_model() is ctrl.model
+    ctrl.catch_up = True
+    caught = ctrl.decision_model()
+    assert caught is not ctrl.model and caught.fit_info["conditioned_on"] == 5
+    assert ctrl.decision_model() is caught  # computed once per new outcome
+    X, y = ctrl.training_data()
+    want = ctrl.model.conditioned(X[20:], y[20:])
+    g = torch.Generator().manual_seed(0)
+    T = torch.rand(50, ctrl.space.dim, dtype=torch.float64, generator=g)
+    assert torch.allclose(caught.probability(T), want.probability(T))
+    before = ctrl.caught_up_decisions
+    a = ctrl.act(0.05)
+    assert ctrl.space.action.contains(a) and ctrl.caught_up_decisions == before + 1
+    s = cell.next_object()
+    ctrl.observe(s, a, cell.throw(s, a))
+    assert ctrl.decision_model().fit_info["conditioned_on"] == 6
+    # A refit covers everything again; a model installed without its snapshot is used as is.
+    ctrl.refit()
+    assert ctrl.decision_model() is ctrl.model
+    ctrl.observe(s, a, 1)
+    ctrl.install(ctrl.model)
+    assert ctrl.decision_model() is ctrl.model
+
+
+def test_catch_up_leaves_a_model_that_cannot_be_conditioned_alone():
+    ctrl = Controller.preset("paper", seed=0, refit_every=0)
+    ctrl.catch_up = True
+    cell = ProjectileCell(seed=0)
+    rng = np.random.default_rng(0)
+    for i in range(30):
+        s = cell.next_object()
+        a = ctrl.space.action.sample(rng)
+        ctrl.observe(s, a, cell.throw(s, a))
+        if i == 19:
+            ctrl.refit()
+    assert ctrl.model_n == 20 and ctrl.decision_model() is ctrl.model
+    ctrl.act(0.0)
+    assert ctrl.caught_up_decisions == 0

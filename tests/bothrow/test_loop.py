@@ -486,3 +486,28 @@ def test_no_change_is_tested_when_adapt_is_none(store):
 def test_bad_adaptation_is_refused(store):
     with pytest.raises(InvalidInput, match="adapt='forget'"):
         run(ProjectileCell(seed=0), _paper(), store, throws=1, adapt="forget")
+
+
+@pytest.mark.parametrize("catch_up", [None, False], ids=["default", "off"])
+def test_decisions_behind_a_held_refit_fold_in_the_outcomes_they_lack(store, catch_up):
+    base = Controller.preset("gp", seed=5, refit_every=1, max_inducing=32)
+    ctrl = GatedFitController(base.space, base.model, base.acquisition, refit_every=1, seed=5)
+    stats = run(
+        ProjectileCell(seed=5),
+        ctrl,
+        store,
+        throws=12,
+        table=False,
+        max_staleness=4,
+        staleness_fraction=None,
+        catch_up=catch_up,
+    )
+    recs = store.throws(stats.run_id)
+    # A decision is caught up exactly when its model is fitted and behind the log.
+    behind = sum(r.model_n > 0 and r.backlog > 0 for r in recs)
+    assert behind >= 4
+    assert stats.caught_up == (behind if catch_up is None else 0)
+    assert ctrl.catch_up is False  # the caller's setting is back after the loop
+    assert all(ctrl.space.action.contains(np.array(r.action)) for r in recs)
+    if catch_up is None:
+        assert "caught up" in stats.line()

@@ -369,3 +369,56 @@ def test_priors_live_in_one_place_and_are_the_modules_priors():
 
     a, b = both(0.3, 4.0, -1.0), both(0.7, 1.5, 0.4)
     assert a[1] - a[0] == pytest.approx(b[1] - b[0], abs=1e-9)
+
+
+def _tilted_moments(mu: float, sd: float, label: float) -> tuple[float, float]:
+    """Mean and sd of N(f; mu, sd^2) Phi(+-f), by quadrature on a fine grid."""
+    f = torch.linspace(mu - 12 * sd, mu + 12 * sd, 400_001, dtype=torch.float64)
+    phi = 0.5 * torch.erfc(-f / math.sqrt(2.0))
+    w = torch.exp(-0.5 * ((f - mu) / sd) ** 2) * (phi if label else 1.0 - phi)
+    w = w / w.sum()
+    mean = float((w * f).sum())
+    return mean, float(torch.sqrt((w * (f - mean) ** 2).sum()))
+
+
+@pytest.mark.parametrize("label", [0.0, 1.0], ids=["miss", "hit"])
+def test_conditioned_at_an_inducing_point_is_the_exact_gaussian_projection(fitted, label):
+    # At an inducing point f is carried by u alone, so one assumed-density step must leave the
+    # latent's marginal there at the moments of the prior marginal times the probit.
+    x = fitted._cache["Z"][:1]
+    mu, sd = (float(v) for v in fitted.latent(x))
+    new = fitted.conditioned(x, torch.tensor([label], dtype=torch.float64))
+    mu2, sd2 = (float(v) for v in new.latent(x))
+    want_mu, want_sd = _tilted_moments(mu, sd, label)
+    assert mu2 == pytest.approx(want_mu, abs=2e-4)
+    assert sd2 == pytest.approx(want_sd, abs=2e-4)
+    assert (mu2 > mu) == bool(label)
+    # The fitted model is unchanged, and the posterior and sample paths see the update too.
+    assert float(fitted.latent(x)[0]) == mu
+    post = new.posterior(x.unsqueeze(0))
+    assert float(post.mean.reshape(-1)[0]) == pytest.approx(mu2, abs=1e-9)
+    paths = new.sample_paths(torch.Generator().manual_seed(0), 400, num_features=256)
+    draws = paths(x)
+    assert float(draws.mean()) == pytest.approx(mu2, abs=4 * sd2 / math.sqrt(400) + 0.05)
+
+
+def test_conditioned_on_new_outcomes_comes_close_to_a_refit():
+    X, y = _boundary_data(60, seed=1)
+    model = GPClassifier(dim=2).fitted(X, y, seed=0)
+    Xn, yn = _boundary_data(20, seed=2)
+    refit = model.fitted(torch.cat([X, Xn]), torch.cat([y, yn]), seed=0)
+    caught = model.conditioned(Xn, yn)
+    T = _boundary_data(2000, seed=3)[0]
+    stale_gap = (model.probability(T) - refit.probability(T)).abs().mean()
+    caught_gap = (caught.probability(T) - refit.probability(T)).abs().mean()
+    assert caught_gap < 0.5 * stale_gap
+    assert caught.fit_info["conditioned_on"] == 20
+
+
+def test_conditioned_refuses_bad_labels_and_is_a_no_op_without_outcomes(fitted):
+    x = torch.full((1, 2), 0.5, dtype=torch.float64)
+    with pytest.raises(InvalidInput, match="0.5"):
+        fitted.conditioned(x, torch.tensor([0.5], dtype=torch.float64))
+    with pytest.raises(InvalidInput, match="as many labels"):
+        fitted.conditioned(x, torch.tensor([1.0, 0.0], dtype=torch.float64))
+    assert fitted.conditioned(x[:0], torch.empty(0, dtype=torch.float64)) is fitted

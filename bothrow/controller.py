@@ -136,7 +136,7 @@ class Controller:
         self.catch_up = bool(catch_up)
         #: Known outcomes (an index into the log) the current model was fitted on; None when
         #: unknown (a model given to the constructor or installed without it).
-        self.model_n: int | None = None
+        self.model_n: int | None = None if model.is_fitted else 0
         self._caught: tuple[SuccessModel, int, int, SuccessModel] | None = None
         #: Decisions made with a model conditioned on outcomes it lacked.
         self.caught_up_decisions = 0
@@ -428,10 +428,11 @@ class Controller:
 
         The current model, or with :attr:`catch_up` and a model behind the log, that model
         conditioned on the known outcomes after its fit (those inside the training window),
-        computed once per new outcome. A model that cannot be conditioned is used as it is.
+        computed once per new outcome; before the first fit, the prior conditioned on the
+        outcomes so far. A model that cannot be conditioned is used as it is.
         """
         model = self.model
-        if not self.catch_up or self.model_n is None or not model.is_fitted:
+        if not self.catch_up or self.model_n is None:
             return model
         start, end = self._window(None)
         start = max(start, self.model_n)
@@ -461,15 +462,15 @@ class Controller:
             if i < design.shape[0]:
                 return self.space.action.validate(self.space.action.from_unit(design[i]))
         model = self.model
-        if not model.is_fitted:
-            return self.space.action.sample(rng)
         table = self.table
-        if table is not None and table.model is model:
+        if model.is_fitted and table is not None and table.model is model:
             a_t = table.choose(acquisition, u.numpy(), rng)
             if a_t is not None:
                 a = self.space.action.clip(self.space.action.from_unit(a_t))
                 return self.space.action.validate(a)
         decider = self.decision_model()
+        if not decider.is_fitted:
+            return self.space.action.sample(rng)
         if decider is not model:
             self.caught_up_decisions += 1
         a_u = acquisition.choose(decider, u, self.space.action.dim, rng)
@@ -503,10 +504,11 @@ class Controller:
     ) -> np.ndarray:
         rng = self.rng if rng is None else rng
         S = self.space.context.validate_batch(contexts)
-        if not self.model.is_fitted:
+        decider = self.decision_model()
+        if not decider.is_fitted:
             return self.space.action.sample(rng, S.shape[0])
         U = torch.as_tensor(self.space.context.to_unit(S), dtype=torch.float64)
-        A_u = acquisition.choose_many(self.decision_model(), U, self.space.action.dim, rng)
+        A_u = acquisition.choose_many(decider, U, self.space.action.dim, rng)
         A = self.space.action.clip(self.space.action.from_unit(A_u.numpy()))
         return self.space.action.validate_batch(A)
 

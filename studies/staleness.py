@@ -144,6 +144,7 @@ def learn_run(argv: Sequence[str], observe: Any = None) -> tuple[Any, Any, Any]:
             max_staleness=config["max_staleness"],
             staleness_fraction=config["staleness_fraction"],
             adapt=None if config["adapt"] == "off" else config["adapt"],
+            catch_up=None if config["catch_up"] else False,
             progress=progress,
         )
     return stats, ctrl, cell

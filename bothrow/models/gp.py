@@ -450,6 +450,9 @@ class GPClassifier(ApproximateGPyTorchModel, SuccessModel):
             X: Inputs, ``k x d`` (unit cube).
             y: Labels, ``k`` (0/1).
 
+        An unfitted classifier is the prior (its hyper-parameters at their starting values),
+        so conditioning it gives the prior's posterior after these outcomes.
+
         Returns:
             A new classifier (this one unchanged) whose predictions, posterior and sample
             paths include the outcomes; its :attr:`train_inputs` stay those of the fit.
@@ -461,7 +464,7 @@ class GPClassifier(ApproximateGPyTorchModel, SuccessModel):
         bad = ~((y == 0) | (y == 1))
         if bool(bad.any()):
             raise InvalidInput(f"labels must be 0 or 1, got {float(y[bad][0])!r}")
-        if X.shape[0] == 0 or not self._fitted:
+        if X.shape[0] == 0:
             return self
         c = self._cache
         kern = _matern52 if c["matern"] else _rbf
@@ -516,6 +519,7 @@ class GPClassifier(ApproximateGPyTorchModel, SuccessModel):
         )
         new = copy.copy(self)
         new._cache = cache
+        new._fitted = True  # an unfitted classifier is the prior: conditioned, it has data
         new.fit_info = {**self.fit_info, "conditioned_on": int(X.shape[0])}
         return new
 

@@ -273,3 +273,23 @@ def test_catch_up_leaves_a_model_that_cannot_be_conditioned_alone():
     assert ctrl.model_n == 20 and ctrl.decision_model() is ctrl.model
     ctrl.act(0.0)
     assert ctrl.caught_up_decisions == 0
+
+
+def test_catch_up_before_the_first_fit_decides_from_the_prior_conditioned_on_the_outcomes():
+    ctrl = Controller.preset("gp", seed=2, refit_every=0, max_inducing=32)
+    assert ctrl.model_n == 0 and not ctrl.model.is_fitted
+    cell = ProjectileCell(seed=2)
+    rng = np.random.default_rng(2)
+    for _ in range(3):
+        s = cell.next_object()
+        a = ctrl.space.action.sample(rng)
+        ctrl.observe(s, a, cell.throw(s, a))
+    # Without catch-up the first throws stay random until a fit; with it, the prior GP
+    # conditioned on the three outcomes decides.
+    assert ctrl.decision_model() is ctrl.model
+    ctrl.catch_up = True
+    prior = ctrl.decision_model()
+    assert prior.is_fitted and prior.fit_info["conditioned_on"] == 3
+    assert not ctrl.model.is_fitted
+    A = ctrl.act_many([0.0, 0.1])
+    assert A.shape == (2, 3) and all(ctrl.space.action.contains(a) for a in A)

@@ -503,8 +503,9 @@ def test_decisions_behind_a_held_refit_fold_in_the_outcomes_they_lack(store, cat
         catch_up=catch_up,
     )
     recs = store.throws(stats.run_id)
-    # A decision is caught up exactly when its model is fitted and behind the log.
-    behind = sum(r.model_n > 0 and r.backlog > 0 for r in recs)
+    # A decision is caught up exactly when its model (before the first fit: the prior) is
+    # behind the log.
+    behind = sum(r.backlog > 0 for r in recs)
     assert behind >= 4
     assert stats.caught_up == (behind if catch_up is None else 0)
     assert ctrl.catch_up is False  # the caller's setting is back after the loop

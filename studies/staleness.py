@@ -7,14 +7,17 @@ for it. This study runs that command's loop, built from the command's own parser
 (:func:`learn_run`), for each variant and seed, and reports per variant: the success rate over
 the last ``last`` throws (exploration included), the greedy ESR at the end (the final model's
 greedy policy scored exactly on the projectile world's truth at ``eval_contexts`` fixed
-contexts, as in the sample-efficiency study), the models installed, the waits at the bound,
+contexts, as in the sample-efficiency study) and that of the policy the loop's next decision
+would use (with catch-up, the final model conditioned on the outcomes it lacks), the models
+installed, the waits at the bound,
 the wall time and the process's CPU time (every thread's).
 
 Variants are the command's own options (:data:`VARIANTS`): ``default`` (no option: background
 refits, the default bounds) and ``sync`` (``--refit sync``), and, to find where a gap between
 them comes from, ``sync-every-8`` (synchronous refits after every 8 known outcomes: a model up
 to 7 outcomes old, deterministic), ``relative`` (``--staleness-fraction 1/32``: the relative
-bound too) and ``default-no-table``.
+bound too), ``default-no-table`` and ``no-catch-up`` (``--no-catch-up``: decisions use the
+model as fitted while a refit runs, as the loop did before catch-up).
 
 Each run's result is kept in the study's folder (``run-VARIANT-seedN.json``): the same
 command run again in the same folder resumes where it stopped.
@@ -181,6 +184,11 @@ def run_variant(
             recs = store.throws(stats.run_id)
     S = eval_contexts(cell, seed, n_eval)
     A = ctrl.best_many(S, rng=np.random.default_rng([seed, 11]))
+    # The greedy policy the loop's next decision would use: with catch-up (background refits,
+    # not --no-catch-up), the final model conditioned on the outcomes it was not fitted on.
+    ctrl.catch_up = "--refit" not in VARIANTS[variant] and "--no-catch-up" not in VARIANTS[variant]
+    A_next = ctrl.best_many(S, rng=np.random.default_rng([seed, 11])) if ctrl.catch_up else A
+    ctrl.catch_up = False
     outcomes = [int(r.outcome) for r in recs]
     known = [o for o in outcomes if o != -1][-last:]
     result = {
@@ -191,6 +199,7 @@ def run_variant(
         "backlog": [int(r.backlog or 0) for r in recs],
         "success_last": float(np.mean(known)) if known else float("nan"),
         "esr_end": true_esr(cell, S, A, seed),
+        "esr_next": true_esr(cell, S, A_next, seed),
         "refits": int(stats.refits),
         "models_seen": models,
         "waits": int(stats.waits),
@@ -219,9 +228,10 @@ def summarise(runs: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
     for variant in dict.fromkeys(r["variant"] for r in runs):
         rs = [r for r in runs if r["variant"] == variant]
         row: dict[str, Any] = {"seeds": len(rs)}
-        for key in ("success_last", "esr_end", "wall_s", "cpu_s"):
+        for key in ("success_last", "esr_end", "esr_next", "wall_s", "cpu_s"):
+            # Runs saved before esr_next existed scored one policy only: the final model's.
             row[key], row[f"{key}_lo"], row[f"{key}_hi"] = _mean_ci(
-                np.asarray([r[key] for r in rs], dtype=float)
+                np.asarray([r.get(key, r["esr_end"]) for r in rs], dtype=float)
             )
         for key in ("refits", "waits"):
             values = [r[key] for r in rs]
@@ -235,9 +245,9 @@ def summarise(runs: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
 def table(summary: dict[str, dict[str, Any]], last: int) -> str:
     """The summary as a Markdown table (means over seeds, 95% bootstrap intervals)."""
     rows = [
-        f"| variant | seeds | success, last {last} | greedy ESR at the end | models installed "
-        "| waits | mean backlog | wall time (s) | CPU time (s) |",
-        "|---|---|---|---|---|---|---|---|---|",
+        f"| variant | seeds | success, last {last} | greedy ESR at the end | greedy ESR, next "
+        "decision | models installed | waits | mean backlog | wall time (s) | CPU time (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
 
     def pct(s: dict[str, Any], key: str) -> str:
@@ -251,7 +261,8 @@ def table(summary: dict[str, dict[str, Any]], last: int) -> str:
         wlo, whi = s["waits_range"]
         rows.append(
             f"| {variant} | {s['seeds']} | {pct(s, 'success_last')} | {pct(s, 'esr_end')} "
-            f"| {s['refits']:.1f} ({lo}-{hi}) | {s['waits']:.1f} ({wlo}-{whi}) "
+            f"| {pct(s, 'esr_next')} | {s['refits']:.1f} ({lo}-{hi}) "
+            f"| {s['waits']:.1f} ({wlo}-{whi}) "
             f"| {s['mean_backlog']:.2f} | {sec(s, 'wall_s')} | {sec(s, 'cpu_s')} |"
         )
     return "\n".join(rows) + "\n"

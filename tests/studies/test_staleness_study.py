@@ -41,6 +41,8 @@ def test_the_study_runs_end_to_end_on_a_tiny_budget(tmp_path):
     assert sync["refits"] == 9 and sync["model_n"] == list(range(9))
     assert every["refits"] == 1 and every["model_n"] == [0] * 8 + [8]
     assert all(0.0 <= r["esr_end"] <= 1.0 and r["waits"] == 0 for r in runs)
+    # Without catch-up (synchronous refits) the next decision's policy is the final model's.
+    assert all(r["esr_next"] == r["esr_end"] for r in runs)
     table = (folder / "table.md").read_text()
     assert "| sync | 1 |" in table and "| sync-every-8 | 1 |" in table
     # The synchronous variants are bit-reproducible, and summarising again gives the same table.

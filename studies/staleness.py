@@ -9,8 +9,9 @@ the last ``last`` throws (exploration included), the greedy ESR at the end (the 
 greedy policy scored exactly on the projectile world's truth at ``eval_contexts`` fixed
 contexts, as in the sample-efficiency study) and that of the policy the loop's next decision
 would use (with catch-up, the final model conditioned on the outcomes it lacks), the models
-installed, the waits at the bound,
-the wall time and the process's CPU time (every thread's).
+installed, the waits at the bound, the wall time and the process's CPU time (every thread's);
+``staleness.png`` plots each variant's success rate over the run (a running window of 10
+throws, mean over seeds).
 
 Variants are the command's own options (:data:`VARIANTS`): ``default`` (no option: background
 refits, the default bounds) and ``sync`` (``--refit sync``), and, to find where a gap between
@@ -268,6 +269,34 @@ def table(summary: dict[str, dict[str, Any]], last: int) -> str:
     return "\n".join(rows) + "\n"
 
 
+def plot(runs: list[dict[str, Any]], path: Path, smooth: int = 10) -> None:
+    """Each variant's success rate over the run (mean over seeds of a running window)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 3.6))
+    for variant in dict.fromkeys(r["variant"] for r in runs):
+        curves = []
+        for r in (r for r in runs if r["variant"] == variant):
+            known = np.asarray([o for o in r["outcomes"] if o != -1], dtype=float)
+            kernel = np.ones(smooth) / smooth
+            curves.append(np.convolve(known, kernel, mode="valid"))
+        n = min(len(c) for c in curves)
+        mean = np.mean([c[:n] for c in curves], axis=0)
+        seeds = len(curves)
+        ax.plot(np.arange(smooth, smooth + n), mean, label=f"{variant} ({seeds} seeds)")
+    ax.set_xlabel("throw")
+    ax.set_ylabel(f"success over the last {smooth} throws")
+    ax.set_ylim(0.0, 1.0)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the study (see the module docstring)."""
     parser = argparse.ArgumentParser(prog="bothrow study staleness", description=__doc__)
@@ -301,6 +330,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     write_json(out / "summary.json", summary)
     text = table(summary, cfg.last)
     (out / "table.md").write_text(text)
+    plot(runs, out / "staleness.png")
     print(text)
     print(f"results in {out}")
     return 0

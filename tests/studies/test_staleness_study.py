@@ -44,6 +44,7 @@ def test_the_study_runs_end_to_end_on_a_tiny_budget(tmp_path):
     # Without catch-up (synchronous refits) the next decision's policy is the final model's.
     assert all(r["esr_next"] == r["esr_end"] for r in runs)
     table = (folder / "table.md").read_text()
+    assert (folder / "staleness.png").stat().st_size > 0
     assert "| sync | 1 |" in table and "| sync-every-8 | 1 |" in table
     # The synchronous variants are bit-reproducible, and summarising again gives the same table.
     again = tmp_path / "again"

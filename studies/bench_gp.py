@@ -130,14 +130,24 @@ def _greedy_esr(ctrl: object, seed: int = 5) -> float:
     return float(np.mean(cell.success_probability(S, A)))
 
 
-def bench_window(sizes: Sequence[int], full_max: int, preset: str = "gp") -> None:
+def _model_options(batch_size: int | None) -> dict[str, Any]:
+    """Preset options for a minibatch size (None: the preset's default)."""
+    return {} if batch_size is None else {"batch_size": batch_size}
+
+
+def bench_window(
+    sizes: Sequence[int], full_max: int, preset: str = "gp", batch_size: int | None = None
+) -> None:
     """Refit time and greedy ESR against the log's length, windowed and on every throw."""
     from bothrow import Controller
 
-    print(f"Refit on a growing log ({preset} preset; synthetic line log, 80% exploiting)")
     print(
-        f"{'throws':>8} {'window':>7} {'trained':>8} {'cold s':>7} {'refit s':>8} "
-        f"{'refit/throw us':>15} {'ESR':>6}"
+        f"Refit on a growing log ({preset} preset, batch_size "
+        f"{'default' if batch_size is None else batch_size}; synthetic line log, 80% exploiting)"
+    )
+    print(
+        f"{'throws':>8} {'window':>7} {'trained':>8} {'batch':>6} {'cold s':>7} {'refit s':>8} "
+        f"{'CPU s':>6} {'refit/throw us':>15} {'ESR':>6}"
     )
     S, A, y = _line_log(max(sizes) + 1)
     for n in sizes:
@@ -145,6 +155,7 @@ def bench_window(sizes: Sequence[int], full_max: int, preset: str = "gp") -> Non
             if full and n > full_max:
                 continue
             options: dict[str, Any] = {"max_data": 0} if full else {}
+            options |= _model_options(batch_size)
             ctrl = Controller.preset(preset, seed=0, refit_every=0, **options)
             for i in range(n):
                 ctrl.observe(S[i], A[i], int(y[i]))
@@ -152,23 +163,25 @@ def bench_window(sizes: Sequence[int], full_max: int, preset: str = "gp") -> Non
             ctrl.refit()
             t_cold = time.perf_counter() - t
             ctrl.observe(S[n], A[n], int(y[n]))
-            t = time.perf_counter()
+            t, cpu = time.perf_counter(), time.process_time()
             ctrl.refit()
-            t_warm = time.perf_counter() - t
+            t_warm, cpu = time.perf_counter() - t, time.process_time() - cpu
             trained = ctrl.training_data()[0].shape[0]
             label = "all" if full else str(ctrl.max_data)
+            batch = ctrl.model.fit_info.get("batch", trained)  # type: ignore[attr-defined]
             print(
-                f"{n:>8} {label:>7} {trained:>8} {t_cold:>7.2f} {t_warm:>8.3f} "
-                f"{1e6 * t_warm / n:>15.2f} {_greedy_esr(ctrl):>6.3f}",
+                f"{n:>8} {label:>7} {trained:>8} {batch:>6} {t_cold:>7.2f} {t_warm:>8.3f} "
+                f"{cpu:>6.3f} {1e6 * t_warm / n:>15.2f} {_greedy_esr(ctrl):>6.3f}",
                 flush=True,
             )
 
 
-def profile_refit(n: int, preset: str = "gp") -> None:
+def profile_refit(n: int, preset: str = "gp", batch_size: int | None = None) -> None:
     """Profile one steady refit (warm-started, one more throw) on ``n`` throws of the line log.
 
     The model starts from a 40-iteration fit on ``n - 1`` throws (a full cold fit costs
     minutes); prints the refit's wall and CPU seconds and the functions that took its time.
+    ``batch_size`` is the model's minibatch (None: the preset's default).
     """
     import cProfile
     import pstats
@@ -177,7 +190,9 @@ def profile_refit(n: int, preset: str = "gp") -> None:
     from bothrow.models import GPClassifier
 
     S, A, y = _line_log(n)
-    ctrl = Controller.preset(preset, seed=0, refit_every=0, max_data=0)
+    ctrl = Controller.preset(
+        preset, seed=0, refit_every=0, max_data=0, **_model_options(batch_size)
+    )
     for i in range(n):
         ctrl.observe(S[i], A[i], int(y[i]))
     X, Y = ctrl.training_data()
@@ -187,7 +202,7 @@ def profile_refit(n: int, preset: str = "gp") -> None:
     wall, cpu = time.perf_counter(), time.process_time()
     profile = cProfile.Profile()
     profile.enable()
-    refit = first.fitted(X, Y)
+    refit = first.fitted(X, Y, seed=1)
     profile.disable()
     wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
     print(f"steady refit on {n} throws: {wall:.3f} s ({cpu:.3f} s CPU), {refit.fit_info}")
@@ -195,14 +210,20 @@ def profile_refit(n: int, preset: str = "gp") -> None:
 
 
 def esr_with_window(
-    max_data: int, throws: int, seed: int = 0, refit_every: int = 25, preset: str = "gp"
+    max_data: int,
+    throws: int,
+    seed: int = 0,
+    refit_every: int = 25,
+    preset: str = "gp",
+    batch_size: int | None = None,
 ) -> list[tuple[int, float]]:
     """Greedy ESR of a learning run on the projectile cell, training window ``max_data``.
 
     The sample-efficiency study's sequential protocol (its contexts, scoring contexts and
     exact ESR) with a synchronous refit every ``refit_every`` throws instead of every throw, so
     a 2,000-throw run on all data stays affordable; the greedy ESR at 200 fixed contexts is
-    scored after every 250 throws and at the end. ``max_data=0`` trains on every throw.
+    scored after every 250 throws and at the end. ``max_data=0`` trains on every throw;
+    ``batch_size`` is the model's minibatch (None: the preset's default, 0: every throw).
     """
     from bothrow import Controller
     from studies.common import make_cell, true_esr
@@ -210,7 +231,13 @@ def esr_with_window(
 
     cell = make_cell("projectile", seed=seed)
     S_eval = eval_contexts(cell, seed, 200)
-    ctrl = Controller.preset(preset, seed=seed, refit_every=refit_every, max_data=max_data)
+    ctrl = Controller.preset(
+        preset,
+        seed=seed,
+        refit_every=refit_every,
+        max_data=max_data,
+        **_model_options(batch_size),
+    )
     ctx_rng = np.random.default_rng([seed, 1])
     score_rng = np.random.default_rng([seed, 11])
     curve = []
@@ -221,11 +248,41 @@ def esr_with_window(
         if i % 250 == 0 or i == throws:
             esr = true_esr(cell, S_eval, ctrl.best_many(S_eval, rng=score_rng), seed)
             curve.append((i, esr))
+            batch = "default" if batch_size is None else batch_size
             print(
-                f"max_data {max_data or 'all':>5} seed {seed} throws {i:>5} ESR {esr:.4f}",
+                f"max_data {max_data or 'all':>5} batch_size {batch:>7} seed {seed} "
+                f"throws {i:>5} ESR {esr:.4f}",
                 flush=True,
             )
     return curve
+
+
+def hash_actions(presets: Sequence[str], throws: int) -> None:
+    """A short learning run per preset on the projectile cell; print a hash of its actions.
+
+    The controller's defaults (a refit after every throw) from seed 0, the contexts from seed
+    1: two versions of bothrow that print the same hash threw the same actions, bit for bit.
+    """
+    import hashlib
+
+    from bothrow import Controller
+    from sims.projectile import ProjectileCell
+
+    for preset in presets:
+        cell = ProjectileCell(seed=0)
+        ctrl = Controller.preset(preset, seed=0)
+        rng = np.random.default_rng(1)
+        actions = []
+        for _ in range(throws):
+            s = float(cell.space.context.sample(rng)[0])
+            a = ctrl.act(s)
+            actions.append(np.asarray(a, dtype=np.float64))
+            ctrl.observe(s, a, cell.throw(s, a))
+        digest = hashlib.sha256(np.stack(actions).tobytes()).hexdigest()[:16]
+        print(
+            f"{preset}: {throws} throws, {ctrl.refit_count} refits, actions sha256 {digest}",
+            flush=True,
+        )
 
 
 def bench_decisions(repeats: int, n: int = 300) -> None:
@@ -294,21 +351,50 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     parser.add_argument("--esr-throws", type=int, default=2000, help="throws of --esr-window")
     parser.add_argument("--esr-seeds", type=int, default=1, help="seeds of --esr-window")
+    parser.add_argument("--first-seed", type=int, default=0, help="first seed of --esr-window")
+    parser.add_argument(
+        "--esr-refit-every", type=int, default=25, help="throws between refits of --esr-window"
+    )
     parser.add_argument(
         "--profile-refit", type=int, default=0, help="instead, profile a steady refit on N throws"
     )
+    parser.add_argument(
+        "--batch-size",
+        type=int,
+        nargs="+",
+        default=None,
+        help="the GP's minibatch sizes (batch_size; 0: every throw) for --window, "
+        "--profile-refit and --esr-window, each in turn (the preset's default if not given)",
+    )
+    parser.add_argument(
+        "--hash-actions",
+        nargs="+",
+        default=[],
+        metavar="PRESET",
+        help="instead, hash the actions of a short learning run of each preset",
+    )
+    parser.add_argument("--hash-throws", type=int, default=30, help="throws of --hash-actions")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
+    batches: list[int | None] = [None] if args.batch_size is None else list(args.batch_size)
+    if args.hash_actions:
+        hash_actions(args.hash_actions, args.hash_throws)
+        return 0
     if args.profile_refit:
-        profile_refit(args.profile_refit)
+        for batch in batches:
+            profile_refit(args.profile_refit, batch_size=batch)
         return 0
     if args.esr_window:
-        for seed in range(args.esr_seeds):
+        for seed in range(args.first_seed, args.first_seed + args.esr_seeds):
             for max_data in args.esr_window:
-                esr_with_window(max_data, args.esr_throws, seed)
+                for batch in batches:
+                    esr_with_window(
+                        max_data, args.esr_throws, seed, args.esr_refit_every, batch_size=batch
+                    )
         return 0
     if args.window:
-        bench_window(args.window_sizes, args.full_max)
+        for batch in batches:
+            bench_window(args.window_sizes, args.full_max, batch_size=batch)
         return 0
     for m in args.inducing:
         bench_fits(args.sizes, m)

@@ -18,7 +18,14 @@ Cost control, because the sequential protocol refits after every throw:
   that size, re-chosen each time the data double, so a fit is linear in the number of throws;
 * every fit is warm-started: hyper-parameters are copied and ``q(u)`` is initialised to the
   previous posterior's marginal at the new inducing points (exact when the new points contain
-  the old ones), so a refit needs only a few iterations.
+  the old ones), so a refit needs only a few iterations;
+* once the training set holds more than ``batch_size`` throws, a warm-started refit estimates
+  the ELBO's data term on a minibatch of ``batch_size`` of them (Hensman et al. 2013): the
+  outcomes added since the model it starts from (up to half the batch) and a seeded uniform
+  sample of the others, each weighted by its stratum's size over its share of the batch, so
+  the estimate is unbiased and a refit's cost stops growing with the training set. Each refit
+  draws another minibatch, so over a run every throw is trained on. A fit from the prior uses
+  every throw.
 
 The success probability averages the probit over the latent marginal:
 ``P(r = 1) = Phi(mu / sqrt(1 + sigma^2))``.
@@ -33,6 +40,7 @@ import time
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from statistics import NormalDist
 from typing import Any
 
@@ -76,6 +84,8 @@ log = logging.getLogger(__name__)
 
 #: Gamma(concentration, rate) prior on each lengthscale in the unit cube (mode 1/3, mean 1/2).
 LENGTHSCALE_PRIOR = (3.0, 6.0)
+#: Throws in the minibatch of a warm refit on a larger training set (``batch_size``).
+DEFAULT_BATCH_SIZE = 1024
 
 
 @dataclass(frozen=True)
@@ -188,6 +198,9 @@ class GPClassifier(ApproximateGPyTorchModel, SuccessModel):
             it starts from (at most ``maxiter``): a refit after every throw runs up to
             ``warm_maxiter`` steps, one after ``k`` new throws up to ``k`` times as many, so
             the hyper-parameters get the same optimisation whatever the refit schedule.
+        batch_size: Throws in the minibatch of a warm-started refit on more than this many
+            (0: every throw, always). Up to ``batch_size`` throws every fit is exact in the
+            data term, so a shorter run is not changed by it.
 
     Example:
         >>> import torch
@@ -211,6 +224,7 @@ class GPClassifier(ApproximateGPyTorchModel, SuccessModel):
         kernel: str = "matern",
         maxiter: int = 200,
         warm_maxiter: int = 10,
+        batch_size: int = DEFAULT_BATCH_SIZE,
         _gp: _LatentGP | None = None,
     ) -> None:
         if int(dim) < 1:
@@ -219,6 +233,10 @@ class GPClassifier(ApproximateGPyTorchModel, SuccessModel):
             raise InvalidInput(f"max_inducing={max_inducing!r} must be >= 1")
         if kernel not in ("matern", "rbf"):
             raise InvalidInput(f"kernel={kernel!r} is not one of 'matern', 'rbf'")
+        if isinstance(batch_size, bool) or int(batch_size) != batch_size or int(batch_size) < 0:
+            raise InvalidInput(f"batch_size={batch_size!r} must be an integer >= 0 (0: all throws)")
+        if 0 < int(batch_size) < 2:
+            raise InvalidInput(f"batch_size={batch_size!r} must be 0 or at least 2")
         gp = (
             _gp
             if _gp is not None
@@ -230,6 +248,7 @@ class GPClassifier(ApproximateGPyTorchModel, SuccessModel):
         self.kernel = kernel
         self.maxiter = int(maxiter)
         self.warm_maxiter = int(warm_maxiter)
+        self.batch_size = int(batch_size)
         self._fitted = _gp is not None
         self._n_at_selection = 0
         #: Training inputs (``n x d``), for botorch's pathwise samplers.
@@ -268,14 +287,13 @@ class GPClassifier(ApproximateGPyTorchModel, SuccessModel):
             FloatingPointError: If the fit ends with a non-finite ELBO or parameters.
         """
         X, y = self._check_data(X, y)
-        del seed, side  # the fit is deterministic given the data and the warm start
+        del side
+        # Deterministic given the data, the warm start and (for a minibatch) the seed.
 
         def make(gp: _LatentGP) -> GPClassifier:
-            return GPClassifier(
-                self.dim, self.max_inducing, self.kernel, self.maxiter, self.warm_maxiter, _gp=gp
-            )
+            return GPClassifier(self.dim, **self.options(), _gp=gp)
 
-        return self._fit_into(make, X, y)
+        return self._fit_into(make, X, y, seed)
 
     def _check_data(self, X: Tensor, y: Tensor) -> tuple[Tensor, Tensor]:
         X, y = as_tensor(X), as_tensor(y).reshape(-1)
@@ -299,10 +317,42 @@ class GPClassifier(ApproximateGPyTorchModel, SuccessModel):
         del X
         return None
 
+    def _minibatch(
+        self, n: int, added: int, seed: int, round_: int = 0
+    ) -> tuple[Tensor, Tensor] | None:
+        """Rows and weights of a warm refit's minibatch on ``n`` throws (None: every throw).
+
+        ``added`` of the ``n`` rows, the last ones, are new since the model the refit starts
+        from. The batch takes ``min(added, batch_size // 2)`` of them and fills up with the
+        others, each part a uniform sample without replacement (seeded by ``seed`` and the
+        fit's ``round_``); a row's weight is its part's size over the rows the batch takes
+        from it, so the weighted sum of the rows' log likelihoods is an unbiased estimate of
+        the sum over all ``n``.
+        """
+        size = self.batch_size
+        if not size or not self._fitted or n <= size:
+            return None
+        new = min(int(added), n)
+        old = n - new
+        take_old = min(old, size - min(new, size // 2))
+        take_new = size - take_old
+        rng = np.random.default_rng([int(seed), n, int(round_)])
+        rows_old = rng.choice(old, take_old, replace=False) if take_old else np.empty(0, int)
+        rows_new = old + rng.choice(new, take_new, replace=False) if take_new else np.empty(0, int)
+        rows = np.concatenate([np.sort(rows_old), np.sort(rows_new)])
+        weights = np.concatenate(
+            [np.full(take_old, old / max(take_old, 1)), np.full(take_new, new / max(take_new, 1))]
+        )
+        return torch.as_tensor(rows, dtype=torch.long), torch.as_tensor(weights)
+
     def _fit_into(
-        self, make: Callable[[_LatentGP], GPClassifier], X: Tensor, y: Tensor
+        self, make: Callable[[_LatentGP], GPClassifier], X: Tensor, y: Tensor, seed: int = 0
     ) -> GPClassifier:
-        """Fit a new model, ``make(gp)`` around a new latent GP, warm-started from self."""
+        """Fit a new model, ``make(gp)`` around a new latent GP, warm-started from self.
+
+        A warm refit on more than ``batch_size`` throws fits on a minibatch drawn with ``seed``
+        (:meth:`_minibatch`).
+        """
         start = time.perf_counter()
         Z, n_sel = self._inducing_for(X)
         gp = _LatentGP(Z, self.kernel, self.priors)
@@ -316,21 +366,41 @@ class GPClassifier(ApproximateGPyTorchModel, SuccessModel):
         new.train_inputs = (X,)
         gp.train_inputs = (X,)
         gp.train_targets = y
-        offset = new.prior_mean(X)
-        offset = None if offset is None else offset.detach()
-        mll = VariationalELBO(new.likelihood, gp, num_data=X.shape[0])
-        mll.train()
         maxiter = self.maxiter
+        n_data = int(X.shape[0])
+        # (steps, minibatch) of each round of the fit: one round on every throw, or one round
+        # of warm_maxiter steps per fresh minibatch (so a refit after k new throws is k refits'
+        # worth of steps, each on its own minibatch, as if it had refitted after every throw).
+        plan: list[tuple[int, tuple[Tensor, Tensor] | None]] = [(maxiter, None)]
         if self._fitted:
             added = _added_rows(self.train_inputs[0], X)
             maxiter = min(self.maxiter, self.warm_maxiter * max(1, added))
+            plan = [(maxiter, None)]
+            if self._minibatch(n_data, added, seed) is not None:
+                per = max(1, self.warm_maxiter)
+                plan = [
+                    (min(per, maxiter - r * per), self._minibatch(n_data, added, seed, r))
+                    for r in range(max(1, math.ceil(maxiter / per)))
+                ]
+        mll = VariationalELBO(new.likelihood, gp, num_data=n_data)
+        mll.train()
+        steps = 0
+        X_fit = X
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", OptimizationWarning)
             params = {k: p for k, p in mll.named_parameters() if p.requires_grad}
-            closure = ForwardBackwardClosure(lambda: -_elbo(gp, X, y, offset), params)
-            result = fit_gpytorch_mll_scipy(
-                mll, closure=closure, options={"maxiter": maxiter, "ftol": 1e-9}
-            )
+            for iterations, batch in plan:
+                weights = None if batch is None else batch[1]
+                X_fit, y_fit = (X, y) if batch is None else (X[batch[0]], y[batch[0]])
+                offset = new.prior_mean(X_fit)
+                offset = None if offset is None else offset.detach()
+                closure = ForwardBackwardClosure(
+                    partial(_negative_elbo, gp, X_fit, y_fit, offset, weights, n_data), params
+                )
+                result = fit_gpytorch_mll_scipy(
+                    mll, closure=closure, options={"maxiter": iterations, "ftol": 1e-9}
+                )
+                steps += int(result.step)
         mll.eval()
         for w in caught:
             log.debug("GP fit on %d throws: %s", X.shape[0], w.message)
@@ -343,7 +413,9 @@ class GPClassifier(ApproximateGPyTorchModel, SuccessModel):
         new.fit_info = {
             "n": int(X.shape[0]),
             "inducing": int(Z.shape[0]),
-            "steps": int(result.step),
+            "steps": steps,
+            "batch": int(X_fit.shape[0]),
+            "rounds": len(plan),
             "loss": float(result.fval),
             "seconds": time.perf_counter() - start,
         }
@@ -356,6 +428,7 @@ class GPClassifier(ApproximateGPyTorchModel, SuccessModel):
             "kernel": self.kernel,
             "maxiter": self.maxiter,
             "warm_maxiter": self.warm_maxiter,
+            "batch_size": self.batch_size,
         }
 
     def restarted(self, transfer: bool = False) -> GPClassifier:
@@ -736,12 +809,12 @@ class TransferGP(GPClassifier):
     def fitted(self, X: Tensor, y: Tensor, seed: int = 0, side: Tensor | None = None) -> TransferGP:
         """Fit the residual to ``X``, ``y`` (see :meth:`GPClassifier.fitted`); the base stays."""
         X, y = self._check_data(X, y)
-        del seed, side
+        del side
 
         def make(gp: _LatentGP) -> GPClassifier:
             return TransferGP(self.dim, self.base, **self.options(), _gp=gp)
 
-        new = self._fit_into(make, X, y)
+        new = self._fit_into(make, X, y, seed)
         assert isinstance(new, TransferGP)
         return new
 
@@ -816,13 +889,26 @@ def _kernel_fn(gp: _LatentGP) -> Any:
     return _matern52 if isinstance(gp.covar_module.base_kernel, MaternKernel) else _rbf
 
 
-def _elbo(gp: _LatentGP, X: Tensor, y: Tensor, offset: Tensor | None = None) -> Tensor:
+def _negative_elbo(*args: Any) -> Tensor:
+    """``-_elbo(*args)``, the loss a fit minimises."""
+    return -_elbo(*args)
+
+
+def _elbo(
+    gp: _LatentGP,
+    X: Tensor,
+    y: Tensor,
+    offset: Tensor | None = None,
+    weights: Tensor | None = None,
+    n_data: int | None = None,
+) -> Tensor:
     """Per-throw ELBO plus log prior of the hyper-parameters (gpytorch's ``VariationalELBO``).
 
     The same objective gpytorch's ``VariationalELBO`` computes for this model (whitened
     ``q(u)``, 20-point Gauss-Hermite expectation of ``log Phi``, priors divided by ``n``),
     written as a few dense products because gpytorch's lazy tensors cost milliseconds per call
-    at these sizes.
+    at these sizes. On a minibatch, ``weights`` (one per row of ``X``) weight the rows' log
+    likelihoods and ``n_data`` is the size of the training set they stand for.
     """
     strategy = gp.variational_strategy
     Z = strategy.inducing_points
@@ -846,10 +932,12 @@ def _elbo(gp: _LatentGP, X: Tensor, y: Tensor, offset: Tensor | None = None) -> 
     var = (os_ - (A * A).sum(0) + (SA * SA).sum(0)).clamp_min(1e-10)
     sign = 2.0 * y - 1.0
     f = mean.unsqueeze(-1) + math.sqrt(2.0) * var.sqrt().unsqueeze(-1) * _GH_X
-    loglik = (torch.special.log_ndtr(sign.unsqueeze(-1) * f) @ _GH_W).sum() / math.sqrt(math.pi)
+    per_throw = torch.special.log_ndtr(sign.unsqueeze(-1) * f) @ _GH_W
+    total = per_throw.sum() if weights is None else per_throw @ weights
+    loglik = total / math.sqrt(math.pi)
     kl = 0.5 * ((Lq * Lq).sum() + (m * m).sum() - M - torch.log(Lq.diagonal() ** 2).sum())
     log_prior = gp.priors.log_prior(ls, os_, c)
-    return (loglik - kl + log_prior) / X.shape[0]
+    return (loglik - kl + log_prior) / (X.shape[0] if n_data is None else n_data)
 
 
 @torch.no_grad()

@@ -515,7 +515,7 @@ class PhysicsGP(GPClassifier):
             new.train_inputs = (X,)
             new.fit_info = {"n": int(X.shape[0]), "seconds": t_physics}
         else:
-            new = self._fit_into(make, X, y)
+            new = self._fit_into(make, X, y, seed)
         new.fit_info = new.fit_info | {
             "physics_seconds": t_physics,
             "ess": posterior.info.get("ess", float("nan")),

@@ -422,3 +422,84 @@ def test_conditioned_refuses_bad_labels_and_is_a_no_op_without_outcomes(fitted):
     with pytest.raises(InvalidInput, match="as many labels"):
         fitted.conditioned(x, torch.tensor([1.0, 0.0], dtype=torch.float64))
     assert fitted.conditioned(x[:0], torch.empty(0, dtype=torch.float64)) is fitted
+
+
+def test_a_minibatch_holds_the_new_throws_and_a_seeded_sample_of_the_rest():
+    model = GPClassifier(dim=2, batch_size=64).fitted(*_boundary_data(40))
+    rows, weights = model._minibatch(300, 5, seed=3)
+    assert rows.shape == weights.shape == (64,)
+    assert len(set(rows.tolist())) == 64 and 0 <= int(rows.min()) and int(rows.max()) < 300
+    assert set(range(295, 300)) <= set(rows.tolist())  # the 5 new throws, weight 1 each
+    assert weights[rows >= 295].tolist() == [1.0] * 5
+    assert weights[rows < 295].tolist() == pytest.approx([295 / 59] * 59)
+    assert float(weights.sum()) == pytest.approx(300.0)
+    again, _ = model._minibatch(300, 5, seed=3)
+    other, _ = model._minibatch(300, 5, seed=4)
+    assert torch.equal(rows, again) and not torch.equal(rows, other)
+    # Many new throws: half the batch is theirs; none new: all of it is the others'.
+    rows, weights = model._minibatch(300, 200, seed=0)
+    assert int((rows >= 100).sum()) == 32 and float(weights.sum()) == pytest.approx(300.0)
+    rows, weights = model._minibatch(300, 0, seed=0)
+    assert weights.tolist() == pytest.approx([300 / 64] * 64)
+    # No minibatch from the prior, up to batch_size throws, or with batch_size 0.
+    assert GPClassifier(dim=2, batch_size=64)._minibatch(300, 300, seed=0) is None
+    assert model._minibatch(64, 1, seed=0) is None
+    assert (
+        GPClassifier(dim=2, batch_size=0).fitted(*_boundary_data(40))._minibatch(300, 1, seed=0)
+        is None
+    )
+
+
+def test_the_minibatch_elbo_is_an_unbiased_estimate_of_the_full_one(fitted):
+    from bothrow.models.gp import _elbo
+
+    gp = fitted.model
+    X, y = _boundary_data(120)
+    model = GPClassifier(dim=2, batch_size=24, _gp=gp)
+    with torch.no_grad():
+        full = float(_elbo(gp, X, y))
+        draws = []
+        for seed in range(400):
+            rows, weights = model._minibatch(120, 6, seed)
+            draws.append(float(_elbo(gp, X[rows], y[rows], None, weights, 120)))
+    draws_t = torch.tensor(draws, dtype=torch.float64)
+    assert float(draws_t.std()) > 0.0  # the batches differ
+    standard_error = float(draws_t.std()) / math.sqrt(len(draws))
+    assert abs(float(draws_t.mean()) - full) < 4.0 * standard_error
+
+
+def test_a_refit_uses_a_minibatch_only_above_batch_size():
+    X, y = _boundary_data(201)
+    first = GPClassifier(dim=2, batch_size=64, maxiter=60).fitted(X[:200], y[:200])
+    assert first.fit_info["batch"] == 200  # a fit from the prior: every throw
+    refit = first.fitted(X, y, seed=1)
+    assert refit.fit_info["batch"] == 64
+    other_seed = first.fitted(X, y, seed=2)
+    probe = torch.rand(8, 2, generator=torch.Generator().manual_seed(9), dtype=torch.float64)
+    assert not torch.equal(refit.probability(probe), other_seed.probability(probe))
+    assert torch.equal(refit.probability(probe), first.fitted(X, y, seed=1).probability(probe))
+    # Up to batch_size throws the refit is exactly the one without a minibatch.
+    small = GPClassifier(dim=2, batch_size=64, maxiter=60).fitted(X[:50], y[:50])
+    exact = GPClassifier(dim=2, batch_size=0, maxiter=60).fitted(X[:50], y[:50])
+    a, b = small.fitted(X[:64], y[:64], seed=1), exact.fitted(X[:64], y[:64], seed=1)
+    assert a.fit_info["batch"] == b.fit_info["batch"] == 64
+    assert torch.equal(a.probability(probe), b.probability(probe))
+
+
+def test_minibatch_refits_keep_learning_the_boundary():
+    X, y = _boundary_data(400, seed=2)
+    model = GPClassifier(dim=2, batch_size=48, maxiter=80).fitted(X[:100], y[:100])
+    for n in range(120, 401, 20):
+        model = model.fitted(X[:n], y[:n], seed=n)
+        assert model.fit_info["batch"] == 48
+    g = torch.linspace(0.02, 0.98, 25, dtype=torch.float64)
+    grid = torch.cartesian_prod(g, g)
+    truth = ((grid - 0.5) ** 2).sum(-1) < 0.09
+    accuracy = float(((model.probability(grid) > 0.5) == truth).double().mean())
+    assert accuracy > 0.9
+
+
+def test_bad_batch_sizes_are_rejected():
+    for bad in (-1, 1, 2.5, True):
+        with pytest.raises(InvalidInput, match="batch_size"):
+            GPClassifier(dim=2, batch_size=bad)

@@ -168,7 +168,8 @@ def bench_window(
             t_warm, cpu = time.perf_counter() - t, time.process_time() - cpu
             trained = ctrl.training_data()[0].shape[0]
             label = "all" if full else str(ctrl.max_data)
-            batch = ctrl.model.fit_info.get("batch", trained)  # type: ignore[attr-defined]
+            info: dict[str, Any] = getattr(ctrl.model, "fit_info", {})
+            batch = info.get("batch", trained)
             print(
                 f"{n:>8} {label:>7} {trained:>8} {batch:>6} {t_cold:>7.2f} {t_warm:>8.3f} "
                 f"{cpu:>6.3f} {1e6 * t_warm / n:>15.2f} {_greedy_esr(ctrl):>6.3f}",

@@ -2,6 +2,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 import torch
 
@@ -503,3 +504,17 @@ def test_bad_batch_sizes_are_rejected():
     for bad in (-1, 1, 2.5, True):
         with pytest.raises(InvalidInput, match="batch_size"):
             GPClassifier(dim=2, batch_size=bad)
+
+
+def test_presets_take_batch_size_and_refits_keep_it():
+    from bothrow import Controller
+    from bothrow.models.gp import DEFAULT_BATCH_SIZE
+
+    assert Controller.preset("gp", seed=0).model.batch_size == DEFAULT_BATCH_SIZE
+    ctrl = Controller.preset("gp", seed=0, batch_size=16, maxiter=20)
+    rng = np.random.default_rng(5)
+    for _ in range(40):
+        s = float(ctrl.space.context.sample(rng)[0])
+        ctrl.observe(s, ctrl.space.action.sample(rng), int(rng.random() < 0.5))
+    assert ctrl.model.batch_size == 16 and ctrl.model.fit_info["batch"] == 16
+    assert Controller.preset("gp-phys", seed=0, batch_size=32).model.batch_size == 32

@@ -16,10 +16,17 @@ a line that mostly exploits (80% of the throws at actions that succeed with prob
 refitted; once with its default training window (``max_data``) and, up to
 ``--full-max`` throws, on every throw. Beside each, the greedy policy's true ESR at 50 contexts.
 
+``--batch-size`` sets the GP's minibatch (``batch_size``; 0: every throw) of ``--window``,
+``--profile-refit`` and ``--esr-window``, to compare a refit on a minibatch with one on every
+throw. ``--hash-actions PRESET ...`` prints a hash of the actions of a short learning run of
+each preset, to show that two versions of bothrow throw the same.
+
 Nothing is asserted; run it on a quiet machine::
 
     python -m studies.bench_gp --repeats 30
     python -m studies.bench_gp --window
+    python -m studies.bench_gp --profile-refit 4096 --batch-size 0 1024
+    python -m studies.bench_gp --hash-actions gp gp-phys --hash-throws 30
 """
 
 from __future__ import annotations

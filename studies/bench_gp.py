@@ -382,6 +382,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="instead, hash the actions of a short learning run of each preset",
     )
     parser.add_argument("--hash-throws", type=int, default=30, help="throws of --hash-actions")
+    parser.add_argument("--preset", default="gp", help="the preset of --window and --esr-window")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     batches: list[int | None] = [None] if args.batch_size is None else list(args.batch_size)
@@ -397,12 +398,17 @@ def main(argv: Sequence[str] | None = None) -> int:
             for max_data in args.esr_window:
                 for batch in batches:
                     esr_with_window(
-                        max_data, args.esr_throws, seed, args.esr_refit_every, batch_size=batch
+                        max_data,
+                        args.esr_throws,
+                        seed,
+                        args.esr_refit_every,
+                        args.preset,
+                        batch_size=batch,
                     )
         return 0
     if args.window:
         for batch in batches:
-            bench_window(args.window_sizes, args.full_max, batch_size=batch)
+            bench_window(args.window_sizes, args.full_max, args.preset, batch_size=batch)
         return 0
     for m in args.inducing:
         bench_fits(args.sizes, m)

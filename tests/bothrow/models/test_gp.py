@@ -518,3 +518,13 @@ def test_presets_take_batch_size_and_refits_keep_it():
         ctrl.observe(s, ctrl.space.action.sample(rng), int(rng.random() < 0.5))
     assert ctrl.model.batch_size == 16 and ctrl.model.fit_info["batch"] == 16
     assert Controller.preset("gp-phys", seed=0, batch_size=32).model.batch_size == 32
+
+
+def test_a_minibatch_refit_after_k_new_throws_runs_k_rounds_of_warm_maxiter_steps():
+    X, y = _boundary_data(103)
+    first = GPClassifier(dim=2, batch_size=32, warm_maxiter=2, maxiter=40).fitted(X[:100], y[:100])
+    assert first.fit_info["rounds"] == 1  # from the prior: one round on every throw
+    three = first.fitted(X, y, seed=0)
+    assert three.fit_info["rounds"] == 3 and 3 <= three.fit_info["steps"] <= 6
+    many = first.fitted(*_boundary_data(160), seed=0)  # 60 new: capped at maxiter, 20 rounds
+    assert many.fit_info["rounds"] == 20 and many.fit_info["steps"] <= 40

@@ -217,6 +217,59 @@ def profile_refit(n: int, preset: str = "gp", batch_size: int | None = None) -> 
     pstats.Stats(profile).sort_stats("tottime").print_stats(8)
 
 
+def chain_refits(
+    refits: int, batch_sizes: Sequence[int], n: int = 4096, preset: str = "gp"
+) -> None:
+    """Steady refits one throw at a time at the window's size, with each minibatch size.
+
+    Every chain starts from the same model (a 40-iteration fit on the line log's first ``n``
+    throws, as :func:`profile_refit`) in a controller with a window of ``n`` throws; each then
+    observes the next throw and refits, ``refits`` times, so the window slides. After every 10
+    refits it prints the greedy ESR at 50 contexts (the ``--window`` figure) and how far each
+    chain's ``P(success)`` at 2,000 random points of the joint cube is from the first chain's
+    (the mean and the largest absolute difference). The first batch size is the reference
+    (0: every throw).
+    """
+    from bothrow import Controller
+    from bothrow.models import GPClassifier
+
+    S, A, y = _line_log(n + refits)
+    chains = []
+    for batch in batch_sizes:
+        ctrl = Controller.preset(preset, seed=0, refit_every=0, max_data=n, batch_size=batch)
+        for i in range(n):
+            ctrl.observe(S[i], A[i], int(y[i]))
+        chains.append(ctrl)
+    X, Y = chains[0].training_data()
+    model = chains[0].model
+    assert isinstance(model, GPClassifier), f"{preset} is not a GP preset"
+    options = model.options()
+    probe = torch.rand(2000, X.shape[1], generator=torch.Generator().manual_seed(3))
+    probe = probe.double()
+    for batch, ctrl in zip(batch_sizes, chains, strict=True):
+        start = GPClassifier(model.dim, **{**options, "maxiter": 40, "batch_size": batch})
+        ctrl.install(start.fitted(X, Y))
+    print(f"Chains of steady refits on {n} throws ({preset}; batch sizes {list(batch_sizes)})")
+    seconds = [0.0] * len(chains)
+    for r in range(1, refits + 1):
+        for j, ctrl in enumerate(chains):
+            ctrl.observe(S[n + r - 1], A[n + r - 1], int(y[n + r - 1]))
+            t = time.process_time()
+            ctrl.refit()
+            seconds[j] += time.process_time() - t
+        if r % 10 and r != refits:
+            continue
+        ref = chains[0].model.probability(probe).detach()
+        for batch, ctrl, cpu in zip(batch_sizes, chains, seconds, strict=True):
+            gap = (ctrl.model.probability(probe).detach() - ref).abs()
+            print(
+                f"refits {r:>4} batch {batch:>5}: ESR {_greedy_esr(ctrl):.4f}, "
+                f"|dP| mean {float(gap.mean()):.4f} max {float(gap.max()):.4f}, "
+                f"{cpu / r:.3f} s CPU a refit",
+                flush=True,
+            )
+
+
 def esr_with_window(
     max_data: int,
     throws: int,
@@ -375,6 +428,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--profile-refit and --esr-window, each in turn (the preset's default if not given)",
     )
     parser.add_argument(
+        "--chain",
+        type=int,
+        default=0,
+        help="instead, N steady refits one throw at a time at 4096 throws for each --batch-size",
+    )
+    parser.add_argument(
         "--hash-actions",
         nargs="+",
         default=[],
@@ -388,6 +447,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     batches: list[int | None] = [None] if args.batch_size is None else list(args.batch_size)
     if args.hash_actions:
         hash_actions(args.hash_actions, args.hash_throws)
+        return 0
+    if args.chain:
+        chain_refits(args.chain, [0, 1024] if args.batch_size is None else args.batch_size)
         return 0
     if args.profile_refit:
         for batch in batches:

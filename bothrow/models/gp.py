@@ -23,9 +23,11 @@ Cost control, because the sequential protocol refits after every throw:
   the ELBO's data term on a minibatch of ``batch_size`` of them (Hensman et al. 2013): the
   outcomes added since the model it starts from (up to half the batch) and a seeded uniform
   sample of the others, each weighted by its stratum's size over its share of the batch, so
-  the estimate is unbiased and a refit's cost stops growing with the training set. Each refit
-  draws another minibatch, so over a run every throw is trained on. A fit from the prior uses
-  every throw.
+  the estimate is unbiased and a refit's cost stops growing with the training set. A fresh
+  minibatch is drawn every ``warm_maxiter`` steps (a refit after ``k`` new throws runs ``k``
+  such rounds), so over a run every throw is trained on. A fit from the prior uses every
+  throw. The minibatch posterior is an estimate of the exact one (docs/online.md, "A year of
+  throws", measures how far it is).
 
 The success probability averages the probit over the latent marginal:
 ``P(r = 1) = Phi(mu / sqrt(1 + sigma^2))``.

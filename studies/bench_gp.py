@@ -17,9 +17,9 @@ refitted; once with its default training window (``max_data``) and, up to
 ``--full-max`` throws, on every throw. Beside each, the greedy policy's true ESR at 50 contexts.
 
 ``--batch-size`` sets the GP's minibatch (``batch_size``; 0: every throw) of ``--window``,
-``--profile-refit`` and ``--esr-window``, to compare a refit on a minibatch with one on every
-throw. ``--hash-actions PRESET ...`` prints a hash of the actions of a short learning run of
-each preset, to show that two versions of bothrow throw the same.
+``--profile-refit``, ``--esr-window`` and ``--hash-actions``, to compare a refit on a minibatch
+with one on every throw. ``--hash-actions PRESET ...`` prints a hash of the actions of a short
+learning run of each preset, to show that two versions of bothrow throw the same.
 
 Nothing is asserted; run it on a quiet machine::
 
@@ -318,11 +318,12 @@ def esr_with_window(
     return curve
 
 
-def hash_actions(presets: Sequence[str], throws: int) -> None:
+def hash_actions(presets: Sequence[str], throws: int, batch_size: int | None = None) -> None:
     """A short learning run per preset on the projectile cell; print a hash of its actions.
 
     The controller's defaults (a refit after every throw) from seed 0, the contexts from seed
     1: two versions of bothrow that print the same hash threw the same actions, bit for bit.
+    ``batch_size`` is the GP's minibatch (None: the preset's default).
     """
     import hashlib
 
@@ -331,7 +332,7 @@ def hash_actions(presets: Sequence[str], throws: int) -> None:
 
     for preset in presets:
         cell = ProjectileCell(seed=0)
-        ctrl = Controller.preset(preset, seed=0)
+        ctrl = Controller.preset(preset, seed=0, **_model_options(batch_size))
         rng = np.random.default_rng(1)
         actions = []
         for _ in range(throws):
@@ -340,8 +341,9 @@ def hash_actions(presets: Sequence[str], throws: int) -> None:
             actions.append(np.asarray(a, dtype=np.float64))
             ctrl.observe(s, a, cell.throw(s, a))
         digest = hashlib.sha256(np.stack(actions).tobytes()).hexdigest()[:16]
+        batch = "" if batch_size is None else f" (batch_size {batch_size})"
         print(
-            f"{preset}: {throws} throws, {ctrl.refit_count} refits, actions sha256 {digest}",
+            f"{preset}{batch}: {throws} throws, {ctrl.refit_count} refits, actions sha256 {digest}",
             flush=True,
         )
 
@@ -425,7 +427,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         nargs="+",
         default=None,
         help="the GP's minibatch sizes (batch_size; 0: every throw) for --window, "
-        "--profile-refit and --esr-window, each in turn (the preset's default if not given)",
+        "--profile-refit, --esr-window and --hash-actions, each in turn (the preset's default "
+        "if not given)",
     )
     parser.add_argument(
         "--chain",
@@ -446,7 +449,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     torch.set_num_threads(1)
     batches: list[int | None] = [None] if args.batch_size is None else list(args.batch_size)
     if args.hash_actions:
-        hash_actions(args.hash_actions, args.hash_throws)
+        for batch in batches:
+            hash_actions(args.hash_actions, args.hash_throws, batch)
         return 0
     if args.chain:
         chain_refits(args.chain, [0, 1024] if args.batch_size is None else args.batch_size)

@@ -19,11 +19,12 @@ Cost control, because the sequential protocol refits after every throw:
 * every fit is warm-started: hyper-parameters are copied and ``q(u)`` is initialised to the
   previous posterior's marginal at the new inducing points (exact when the new points contain
   the old ones), so a refit needs only a few iterations;
-* once the training set holds more than ``batch_size`` throws, a warm-started refit estimates
-  the ELBO's data term on a minibatch of ``batch_size`` of them (Hensman et al. 2013): the
-  outcomes added since the model it starts from (up to half the batch) and a seeded uniform
-  sample of the others, each weighted by its stratum's size over its share of the batch, so
-  the estimate is unbiased and a refit's cost stops growing with the training set. A fresh
+* with ``batch_size`` set (off by default) and a training set of more than that many throws,
+  a warm-started refit estimates the ELBO's data term on a minibatch of ``batch_size`` of them
+  (Hensman et al. 2013): the outcomes added since the model it starts from (up to half the
+  batch) and a seeded uniform sample of the others, each weighted by its stratum's size over
+  its share of the batch, so the estimate is unbiased and a refit's cost stops growing with
+  the training set. A fresh
   minibatch is drawn every ``warm_maxiter`` steps (a refit after ``k`` new throws runs ``k``
   such rounds), so over a run every throw is trained on. A fit from the prior uses every
   throw. The minibatch posterior is an estimate of the exact one (docs/online.md, "A year of
@@ -86,8 +87,11 @@ log = logging.getLogger(__name__)
 
 #: Gamma(concentration, rate) prior on each lengthscale in the unit cube (mode 1/3, mean 1/2).
 LENGTHSCALE_PRIOR = (3.0, 6.0)
-#: Throws in the minibatch of a warm refit on a larger training set (``batch_size``).
-DEFAULT_BATCH_SIZE = 1024
+#: Throws in the minibatch of a warm refit on a larger training set (``batch_size``): 0, every
+#: throw. 1,024 makes a steady refit at a 4,096-throw window about 3x cheaper (under 1 s on a
+#: 2-core machine) but lowered the greedy ESR of scaled-down learning runs (docs/online.md, "A
+#: year of throws"), so it is an option until a learning run at the default sizes shows no loss.
+DEFAULT_BATCH_SIZE = 0
 
 
 @dataclass(frozen=True)
@@ -201,8 +205,8 @@ class GPClassifier(ApproximateGPyTorchModel, SuccessModel):
             ``warm_maxiter`` steps, one after ``k`` new throws up to ``k`` times as many, so
             the hyper-parameters get the same optimisation whatever the refit schedule.
         batch_size: Throws in the minibatch of a warm-started refit on more than this many
-            (0: every throw, always). Up to ``batch_size`` throws every fit is exact in the
-            data term, so a shorter run is not changed by it.
+            (0, the default: every throw, always). Up to ``batch_size`` throws every fit is
+            exact in the data term, so a shorter run is not changed by it.
 
     Example:
         >>> import torch

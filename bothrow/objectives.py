@@ -118,7 +118,7 @@ class Throughput(Objective):
 
     Example:
         >>> import torch
-        >>> float(Throughput().value(torch.tensor([0.9]), torch.log(torch.tensor([0.3]))))
+        >>> round(float(Throughput().value(torch.tensor([0.9]), torch.log(torch.tensor([0.3])))), 6)
         3.0
     """
 

@@ -17,7 +17,7 @@ Example:
     >>> PRESETS["gp-ucb"].policy
     'ucb'
     >>> sorted(PRESETS["gp-ucb"].options())[:3]
-    ['floor', 'initial_design', 'kappa']
+    ['batch_size', 'floor', 'initial_design']
 """
 
 from __future__ import annotations

@@ -25,6 +25,11 @@ from bothrow.types import Outcome
 
 __all__ = ["Controller"]
 
+#: The most outcomes a decision folds into a model behind the log (the most recent ones): the
+#: staleness bound keeps the loop's lag far below it; a model left far behind (refits failing
+#: for a long time) is conditioned on its last outcomes only, at a bounded cost.
+CATCH_UP_MAX = 64
+
 log = logging.getLogger(__name__)
 
 
@@ -427,15 +432,16 @@ class Controller:
         """The model a direct decision uses now.
 
         The current model, or with :attr:`catch_up` and a model behind the log, that model
-        conditioned on the known outcomes after its fit (those inside the training window),
-        computed once per new outcome; before the first fit, the prior conditioned on the
-        outcomes so far. A model that cannot be conditioned is used as it is.
+        conditioned on the known outcomes after its fit (those inside the training window, at
+        most :data:`CATCH_UP_MAX`, the most recent), computed once per new outcome; before the
+        first fit, the prior conditioned on the outcomes so far. A model that cannot be
+        conditioned is used as it is.
         """
         model = self.model
         if not self.catch_up or self.model_n is None:
             return model
         start, end = self._window(None)
-        start = max(start, self.model_n)
+        start = max(start, self.model_n, end - CATCH_UP_MAX)
         if end <= start:
             return model
         cached = self._caught

@@ -293,3 +293,18 @@ def test_catch_up_before_the_first_fit_decides_from_the_prior_conditioned_on_the
     assert not ctrl.model.is_fitted
     A = ctrl.act_many([0.0, 0.1])
     assert A.shape == (2, 3) and all(ctrl.space.action.contains(a) for a in A)
+
+
+def test_catch_up_folds_in_at_most_the_most_recent_outcomes():
+    from bothrow.controller import CATCH_UP_MAX
+
+    ctrl, _ = _gp_behind(n_fit=10, n_more=CATCH_UP_MAX + 6, seed=4)
+    ctrl.catch_up = True
+    caught = ctrl.decision_model()
+    assert caught.fit_info["conditioned_on"] == CATCH_UP_MAX
+    X, y = ctrl.training_data()
+    want = ctrl.model.conditioned(X[-CATCH_UP_MAX:], y[-CATCH_UP_MAX:])
+    T = torch.rand(
+        20, ctrl.space.dim, dtype=torch.float64, generator=torch.Generator().manual_seed(1)
+    )
+    assert torch.allclose(caught.probability(T), want.probability(T))

@@ -214,20 +214,22 @@ def test_max_data_trains_on_the_most_recent_outcomes_only():
         Controller(base.space, base.model, base.acquisition, max_data=-1)
 
 
+def _random_throws(ctrl, cell, rng, n):
+    """Observe ``n`` throws of random actions on ``cell`` (no refit unless the schedule says)."""
+    for _ in range(n):
+        s = cell.next_object()
+        a = ctrl.space.action.sample(rng)
+        ctrl.observe(s, a, cell.throw(s, a))
+
+
 def _gp_behind(n_fit=20, n_more=5, seed=3):
     """A ``gp`` controller fitted on ``n_fit`` throws that has seen ``n_more`` more since."""
     cell = ProjectileCell(seed=seed)
     ctrl = Controller.preset("gp", seed=seed, refit_every=0, max_inducing=32)
     rng = np.random.default_rng(seed)
-    for _ in range(n_fit):
-        s = cell.next_object()
-        a = ctrl.space.action.sample(rng)
-        ctrl.observe(s, a, cell.throw(s, a))
+    _random_throws(ctrl, cell, rng, n_fit)
     ctrl.refit()
-    for _ in range(n_more):
-        s = cell.next_object()
-        a = ctrl.space.action.sample(rng)
-        ctrl.observe(s, a, cell.throw(s, a))
+    _random_throws(ctrl, cell, rng, n_more)
     return ctrl, cell
 
 
@@ -264,12 +266,9 @@ def test_catch_up_leaves_a_model_that_cannot_be_conditioned_alone():
     ctrl.catch_up = True
     cell = ProjectileCell(seed=0)
     rng = np.random.default_rng(0)
-    for i in range(30):
-        s = cell.next_object()
-        a = ctrl.space.action.sample(rng)
-        ctrl.observe(s, a, cell.throw(s, a))
-        if i == 19:
-            ctrl.refit()
+    _random_throws(ctrl, cell, rng, 20)
+    ctrl.refit()
+    _random_throws(ctrl, cell, rng, 10)
     assert ctrl.model_n == 20 and ctrl.decision_model() is ctrl.model
     ctrl.act(0.0)
     assert ctrl.caught_up_decisions == 0
@@ -278,12 +277,7 @@ def test_catch_up_leaves_a_model_that_cannot_be_conditioned_alone():
 def test_catch_up_before_the_first_fit_decides_from_the_prior_conditioned_on_the_outcomes():
     ctrl = Controller.preset("gp", seed=2, refit_every=0, max_inducing=32)
     assert ctrl.model_n == 0 and not ctrl.model.is_fitted
-    cell = ProjectileCell(seed=2)
-    rng = np.random.default_rng(2)
-    for _ in range(3):
-        s = cell.next_object()
-        a = ctrl.space.action.sample(rng)
-        ctrl.observe(s, a, cell.throw(s, a))
+    _random_throws(ctrl, ProjectileCell(seed=2), np.random.default_rng(2), 3)
     # Without catch-up the first throws stay random until a fit; with it, the prior GP
     # conditioned on the three outcomes decides.
     assert ctrl.decision_model() is ctrl.model

@@ -917,6 +917,5 @@ def run(
         refitter.close()
         _sync(stats, refitter)
         controller.catch_up = caller_catch_up
-        stats.caught_up = controller.caught_up_decisions - caught_before
     log.info("loop ended (%s): %s", stats.stopped, stats.line())
     return stats

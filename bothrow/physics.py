@@ -83,6 +83,10 @@ THETA_NAMES = (
     "max_speed",
     "max_acceleration",
 )
+#: The doubted priors' floors, per unknown of :data:`THETA_NAMES`: bucket walls unbounded, no
+#: negative latency or spread, limits at least half their stated low (``_DOUBT_FLOOR_SCALED``).
+_DOUBT_FLOORS = (-math.inf, -math.inf, 0.0, 0.0, 0.5, 0.5)
+_DOUBT_FLOOR_SCALED = (False, False, False, False, True, True)
 
 #: Motion laws: name -> (peak-speed factor ``k_v``, peak-acceleration factor ``k_a``).
 MOTION_LAWS = {"cycloidal": (2.0, 2.0 * math.pi), "minimum-jerk": (15.0 / 8.0, 10.0 / math.sqrt(3))}
@@ -228,6 +232,10 @@ class CellDescription:
             no parameter explains: release disturbance, stone shape).
         outlier_rate: Probability that an outcome has nothing to do with the physics (a stone
             knocked aside, a detector error); keeps one odd throw from ruling out the truth.
+        range_doubt: Prior probability that the stated ranges are wrong. The model keeps a
+            second account of the cell in which every range is widened by its own width on
+            each side (:meth:`theta_from_unit` with ``doubted``) and predicts with it once the
+            outcomes favour it at these odds; 0 trusts the ranges as stated.
     """
 
     name: str = "cell"
@@ -245,6 +253,7 @@ class CellDescription:
     max_acceleration: PriorRange = field(default_factory=lambda: PriorRange(32.0, 48.0))
     landing_noise: float = 0.005
     outlier_rate: float = 0.02
+    range_doubt: float = 0.05
 
     def __post_init__(self) -> None:
         if self.motion not in MOTION_LAWS:
@@ -260,6 +269,8 @@ class CellDescription:
                 raise InvalidInput(f"{name}={getattr(self, name)!r} must be > 0")
         if not 0.0 <= self.outlier_rate < 1.0:
             raise InvalidInput(f"outlier_rate={self.outlier_rate!r} is outside [0, 1)")
+        if not 0.0 <= self.range_doubt < 1.0:
+            raise InvalidInput(f"range_doubt={self.range_doubt!r} is outside [0, 1)")
         if self.move_latency < 0:
             raise InvalidInput(f"move_latency={self.move_latency!r} must be >= 0")
         if self.rim_height >= self.pick_height:
@@ -284,11 +295,44 @@ class CellDescription:
         """The unknowns' priors in the order of :data:`THETA_NAMES`."""
         return tuple(getattr(self, n) for n in THETA_NAMES)
 
-    def theta_from_unit(self, U: Tensor) -> Tensor:
-        """Map points of the unit cube (``... x 6``) to ``theta`` (SI units) through the priors."""
+    def theta_from_unit(self, U: Tensor, doubted: bool = False) -> Tensor:
+        """Map points of the unit cube (``... x 6``) to ``theta`` (SI units) through the priors.
+
+        With ``doubted``, through the *doubted* priors instead: each range ``[low, high]`` of
+        width ``w`` widened to ``[low - w, high + w]`` (cut at the physical floor: no negative
+        latency or spread, no limit below half its stated low), the stated range twice as
+        dense as the widening, so it keeps half the mass when nothing is cut. A range of width
+        0 (a value the file fixes) stays fixed. Each coordinate goes through the inverse of
+        that piecewise-uniform distribution's CDF, so uniform points of the cube are draws
+        from it, as they are from the stated ranges without ``doubted``.
+        """
         lo = torch.as_tensor([p.low for p in self.priors], dtype=U.dtype)
         width = torch.as_tensor([p.width for p in self.priors], dtype=U.dtype)
-        return lo + width * U
+        if not doubted:
+            return lo + width * U
+        hi = lo + width
+        floor = torch.as_tensor(_DOUBT_FLOORS, dtype=U.dtype) * torch.where(
+            torch.as_tensor(_DOUBT_FLOOR_SCALED), lo, torch.ones_like(lo)
+        )
+        a = torch.maximum(lo - width, floor).minimum(lo)
+        b = hi + width
+        # Masses of the three pieces (densities 1 : 2 : 1 per unit length), then their CDF knots.
+        safe = torch.where(width > 0, width, torch.ones_like(width))
+        m1, m3 = 0.5 * (lo - a) / safe, 0.5 * (b - hi) / safe
+        total = m1 + 1.0 + m3
+        u1, u2 = m1 / total, (m1 + 1.0) / total
+
+        def part(u: Tensor, u0: Tensor, u_1: Tensor, x0: Tensor, x1: Tensor) -> Tensor:
+            span = u_1 - u0
+            frac = (u - u0) / torch.where(span > 0, span, torch.ones_like(span))
+            return x0 + frac.clamp(0.0, 1.0) * (x1 - x0)
+
+        out = torch.where(
+            U < u1,
+            part(U, torch.zeros_like(u1), u1, a, lo),
+            torch.where(U <= u2, part(U, u1, u2, lo, hi), part(U, u2, torch.ones_like(u2), hi, b)),
+        )
+        return torch.where(width > 0, out, lo.expand_as(out))
 
     def sample_theta(self, rng: Any, n: int | None = None) -> dict[str, Any]:
         """Draw the unknowns from their priors (a numpy ``Generator``): name -> value(s)."""
@@ -308,7 +352,7 @@ class CellDescription:
         positions, m; ``tolerance``: +- m), ``[release]`` (``latency_ms``, ``spread_ms``:
         ``[low, high]``), ``[limits]`` (``max_speed``, ``max_acceleration``: data-sheet values;
         ``tolerance``: relative, e.g. 0.2 for +-20%), ``[model]`` (``landing_noise``,
-        ``outlier_rate``).
+        ``outlier_rate``, ``range_doubt``).
 
         Raises:
             InvalidInput: Naming the first missing, unknown or bad value.
@@ -334,7 +378,7 @@ class CellDescription:
         _unknown_keys(bucket, {"near", "far", "tolerance"}, "bucket")
         _unknown_keys(release, {"latency_ms", "spread_ms"}, "release")
         _unknown_keys(limits, {"max_speed", "max_acceleration", "tolerance"}, "limits")
-        _unknown_keys(model, {"landing_noise", "outlier_rate"}, "model")
+        _unknown_keys(model, {"landing_noise", "outlier_rate", "range_doubt"}, "model")
         name = cell.get("name", "cell")
         if not isinstance(name, str) or not name:
             raise InvalidInput(f"cell description: cell.name={name!r} is not a non-empty string")
@@ -373,7 +417,7 @@ class CellDescription:
         }
         if "gravity" in cell:
             kwargs["gravity"] = _number(cell, "gravity", "cell", positive=True)
-        for key in ("landing_noise", "outlier_rate"):
+        for key in ("landing_noise", "outlier_rate", "range_doubt"):
             if key in model:
                 kwargs[key] = _number(model, key, "model")
         return cls(**kwargs)

@@ -115,6 +115,8 @@ class LandingPosterior:
         delay_nodes: Segments over the release window (the landing is linear in each).
         moves: Metropolis steps after each resampling.
         seed: Seed of the initial Sobol sample.
+        doubted: Take the doubted priors (each range widened by its width on each side,
+            :meth:`~bothrow.physics.CellDescription.theta_from_unit`) instead of the stated ones.
     """
 
     def __init__(
@@ -127,6 +129,7 @@ class LandingPosterior:
         delay_nodes: int = 2,
         moves: int = 5,
         seed: int = 0,
+        doubted: bool = False,
     ) -> None:
         for name, v, low in (
             ("particles", particles, 8),
@@ -143,6 +146,7 @@ class LandingPosterior:
         self.n_predict = int(predict_particles)
         self.delay_nodes = int(delay_nodes)
         self.moves = int(moves)
+        self.doubted = bool(doubted)
         self._columns = _physics_columns(space)
         lo = np.concatenate([space.context.lower_array, space.action.lower_array])
         hi = np.concatenate([space.context.upper_array, space.action.upper_array])
@@ -160,6 +164,8 @@ class LandingPosterior:
         )
         #: Log likelihood of the data seen so far under each particle, ``N``.
         self.loglik = torch.zeros(self.n_particles, dtype=torch.float64)
+        #: Estimate of the log marginal likelihood (evidence) of the data seen so far.
+        self.log_evidence = 0.0
         self._data: tuple[Tensor, Tensor, Tensor] | None = None
         #: Diagnostics of the last update (effective sample size, resampled, acceptance).
         self.info: dict[str, Any] = {}
@@ -169,7 +175,7 @@ class LandingPosterior:
 
     def theta(self, U: Tensor | None = None) -> Tensor:
         """Particles (``N x 6``, or ``U``'s) in SI units, columns :data:`THETA_NAMES`."""
-        return self.description.theta_from_unit(self.U if U is None else U)
+        return self.description.theta_from_unit(self.U if U is None else U, self.doubted)
 
     def _si(self, X: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """``(s, t, y, z)`` in SI units from joint unit-cube points ``b x d``."""
@@ -286,8 +292,12 @@ class LandingPosterior:
         else:
             loglik = self.loglik_of(self.U, X, y, side)
         logw = self.logw + (loglik - self.loglik)
-        logw = logw - torch.logsumexp(logw, 0)
+        # Z(D) / Z(D_old) = E over the old posterior of p(D | theta) / p(D_old | theta): the
+        # new data's evidence, for an extension (the usual SMC increment) as for any other data.
+        increment = float(torch.logsumexp(logw, 0))
+        logw = logw - increment
         new.U, new.loglik, new.logw = self.U, loglik, logw
+        new.log_evidence = self.log_evidence + increment
         new._data = (X.clone(), y.clone(), side.clone())
         ess = new.ess
         info: dict[str, Any] = {"ess_before": ess, "resampled": False, "acceptance": float("nan")}
@@ -407,6 +417,8 @@ class PhysicsGP(GPClassifier):
         predict_particles: Particles behind each prediction.
         residual: Learn a GP residual on top of the physics (False: the physics alone).
         seed: Seed of the initial particle sample.
+        doubt: Keep the doubted account of the cell (the description's ``range_doubt``
+            above 0): False keeps the stated ranges alone.
         **gp_options: The residual classifier's options (``max_inducing``, ``kernel``, ...).
 
     Example:
@@ -431,7 +443,9 @@ class PhysicsGP(GPClassifier):
         residual: bool = True,
         residual_scale: float = RESIDUAL_SCALE,
         seed: int = 0,
+        doubt: bool = True,
         _posterior: LandingPosterior | None = None,
+        _doubt: LandingPosterior | None = None,
         _gp: _LatentGP | None = None,
         **gp_options: Any,
     ) -> None:
@@ -455,9 +469,28 @@ class PhysicsGP(GPClassifier):
         if scale != RESIDUAL_SCALE:
             self.priors = residual_priors(scale)
         self.gp_options = dict(gp_options)
-        self.cell_posterior = _posterior or LandingPosterior(
-            description, space, self.sides, particles, predict_particles, seed=seed
-        )
+        self.doubt = bool(doubt)
+        if _posterior is None:
+            #: The posterior over the cell with the ranges as stated.
+            self.cell_posterior = LandingPosterior(
+                description, space, self.sides, particles, predict_particles, seed=seed
+            )
+            #: The posterior with the ranges doubted (None: not kept).
+            self.doubt_posterior = (
+                LandingPosterior(
+                    description,
+                    space,
+                    self.sides,
+                    particles,
+                    predict_particles,
+                    seed=seed,
+                    doubted=True,
+                )
+                if self.doubt and description.range_doubt > 0.0
+                else None
+            )
+        else:
+            self.cell_posterior, self.doubt_posterior = _posterior, _doubt
         super().__init__(space.dim, _gp=_gp, **gp_options)
         self.name = "gp-phys-sides" if self.sides else "gp-phys"
 
@@ -466,9 +499,39 @@ class PhysicsGP(GPClassifier):
         """Always: before any throw the prior over the cell already predicts."""
         return True
 
+    @property
+    def log_doubt_odds(self) -> float:
+        """Log posterior odds of the doubted ranges against the stated ones (nan: not kept).
+
+        The log Bayes factor of the two accounts' evidences plus the prior log odds
+        ``log(range_doubt / (1 - range_doubt))``.
+        """
+        if self.doubt_posterior is None:
+            return float("nan")
+        q = self.description.range_doubt
+        bf = self.doubt_posterior.log_evidence - self.cell_posterior.log_evidence
+        return bf + math.log(q / (1.0 - q))
+
+    @property
+    def doubted(self) -> bool:
+        """Whether the outcomes favour the doubted ranges, so the model predicts with them."""
+        return self.doubt_posterior is not None and self.log_doubt_odds > 0.0
+
+    @property
+    def landing_posterior(self) -> LandingPosterior:
+        """The account of the cell behind the predictions.
+
+        The stated ranges', or the doubted ranges' once the outcomes favour them
+        (:attr:`doubted`).
+        """
+        if self.doubted:
+            assert self.doubt_posterior is not None
+            return self.doubt_posterior
+        return self.cell_posterior
+
     def prior_mean(self, X: Tensor) -> Tensor:
         """The physics' prediction on the probit scale, ``Phi^-1(P_phys)``, at ``X``."""
-        return _probit(self.cell_posterior.probability(X))
+        return _probit(self.landing_posterior.probability(X))
 
     def fitted(self, X: Tensor, y: Tensor, seed: int = 0, side: Tensor | None = None) -> PhysicsGP:
         """Update the posterior over the cell, then fit the residual; self is unchanged.
@@ -496,6 +559,9 @@ class PhysicsGP(GPClassifier):
             side_t = torch.where(y > 0.5, torch.zeros_like(side_t), side_t)
         start = time.perf_counter()
         posterior = self.cell_posterior.updated(X, y, side_t, np.random.default_rng(seed))
+        doubt = self.doubt_posterior
+        if doubt is not None:
+            doubt = doubt.updated(X, y, side_t, np.random.default_rng([seed, 1]))
         t_physics = time.perf_counter() - start
 
         def make(gp: _LatentGP) -> GPClassifier:
@@ -505,7 +571,9 @@ class PhysicsGP(GPClassifier):
                 self.sides,
                 residual=self.residual,
                 residual_scale=self.residual_scale,
+                doubt=self.doubt,
                 _posterior=posterior,
+                _doubt=doubt,
                 _gp=gp,
                 **self.gp_options,
             )
@@ -520,6 +588,8 @@ class PhysicsGP(GPClassifier):
             "physics_seconds": t_physics,
             "ess": posterior.info.get("ess", float("nan")),
             "resampled": posterior.info.get("resampled", False),
+            "doubted": new.doubted,
+            "log_doubt_odds": new.log_doubt_odds,
         }
         assert isinstance(new, PhysicsGP)
         return new
@@ -544,7 +614,7 @@ class PhysicsGP(GPClassifier):
             ``mean.split(X)`` gives every drawn cell's mean with the share of its misses that
             land short (``batch x n`` each).
         """
-        post = self.cell_posterior
+        post = self.landing_posterior
         w = torch.exp(post.logw)
         if n == 1:
             j = torch.multinomial(w, 1, generator=generator)
@@ -573,8 +643,9 @@ class PhysicsGP(GPClassifier):
 
     def miss_sides(self, X: Tensor) -> tuple[Tensor, Tensor]:
         """The physics' ``(P_short, P_long)`` at ``X`` (``b x d``)."""
-        return self.cell_posterior.miss_sides(X)
+        return self.landing_posterior.miss_sides(X)
 
     def __repr__(self) -> str:
         n = self.train_inputs[0].shape[0]
-        return f"PhysicsGP({self.description.name!r}, sides={self.sides}, n={n})"
+        doubted = ", doubted" if self.doubted else ""
+        return f"PhysicsGP({self.description.name!r}, sides={self.sides}, n={n}{doubted})"

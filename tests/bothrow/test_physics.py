@@ -1,3 +1,4 @@
+import dataclasses
 import json
 import math
 
@@ -151,3 +152,40 @@ def test_prior_range_and_theta_mapping():
     theta = d.theta_from_unit(torch.tensor([[0.0] * 6, [1.0] * 6], dtype=T64))
     assert theta[0].tolist() == pytest.approx([p.low for p in d.priors])
     assert theta[1].tolist() == pytest.approx([p.high for p in d.priors])
+
+
+def test_doubted_priors_widen_each_range_by_its_width():
+    d = paper_cell()
+    U = torch.tensor([[0.0] * 6, [1.0] * 6], dtype=T64)
+    lo, hi = d.theta_from_unit(U, doubted=True)
+    # Walls: +-10 cm more; latency 0 (floor) to 200 ms; spread 0 to 40 ms; limits from half
+    # the stated low (the floor) to the high plus the width.
+    assert lo.tolist() == pytest.approx([0.10, 0.25, 0.0, 0.0, 1.6, 16.0])
+    assert hi.tolist() == pytest.approx([0.40, 0.55, 0.200, 0.040, 6.4, 64.0])
+    # Uniform points are draws of the doubted prior: the stated range is twice as dense as
+    # the widening, so it holds 1 / (1 + 0.5 + 0.5) of an uncut range's mass (the walls), and
+    # 1 / 1.75 of the latency's (its lower widening cut to 40 ms) and 1 / 1.5 of the spread's.
+    theta = d.theta_from_unit(
+        torch.rand(200_000, 6, generator=torch.Generator().manual_seed(0), dtype=T64), True
+    )
+    low = torch.tensor([p.low for p in d.priors], dtype=T64)
+    high = torch.tensor([p.high for p in d.priors], dtype=T64)
+    inside = ((theta >= low) & (theta <= high)).double().mean(0)
+    expected = [0.5, 0.5, 1 / 1.75, 1 / 1.5, 0.5, 0.5]
+    assert inside.tolist() == pytest.approx(expected, abs=0.005)
+    # Monotone in each coordinate, and a fixed value stays fixed.
+    u = torch.linspace(0, 1, 101, dtype=T64).unsqueeze(-1).expand(-1, 6)
+    assert bool((d.theta_from_unit(u, True).diff(dim=0) >= 0).all())
+    fixed = dataclasses.replace(d, release_spread=PriorRange(0.01, 0.01))
+    assert bool((fixed.theta_from_unit(u, True)[:, 3] == 0.01).all())
+
+
+def test_range_doubt_is_validated_and_read_from_the_file(tmp_path):
+    with pytest.raises(InvalidInput, match="range_doubt=1.0"):
+        dataclasses.replace(paper_cell(), range_doubt=1.0)
+    data = _file_dict()
+    data["model"] = {"range_doubt": 0.0}
+    p = tmp_path / "cell.json"
+    p.write_text(json.dumps(data))
+    assert CellDescription.load(p).range_doubt == 0.0
+    assert paper_cell().range_doubt == 0.05

@@ -139,6 +139,65 @@ def test_updates_are_exact_whether_incremental_or_not():
     assert a._data[0].shape[0] == 10
 
 
+def test_evidence_is_the_marginal_likelihood_under_the_prior_particles():
+    X, y, side, _ = _own_family_data(12, seed=2, sides=True)
+    post = LandingPosterior(paper_cell(), paper_space(), sides=True, particles=256, seed=0)
+    rng = np.random.default_rng(0)
+    assert post.log_evidence == 0.0
+    # From the prior's (Sobol) particles in one update: the mean of their likelihoods.
+    direct = float(torch.logsumexp(post.loglik_of(post.U, X, y, side), 0)) - math.log(256)
+    once = post.updated(X, y, side, rng)
+    assert once.log_evidence == pytest.approx(direct, rel=1e-9)
+    # Step by step: the product of the increments, exact while nothing is resampled, and an
+    # unbiased estimate after resampling.
+    steps = post
+    for k in (4, 8, 12):
+        steps = steps.updated(X[:k], y[:k], side[:k], rng)
+    assert steps.log_evidence == pytest.approx(direct, abs=0.5)
+    # Data that do not extend the old ones are scored by the ratio of evidences: the same
+    # outcomes in another order have the same evidence.
+    shuffled = once.updated(X.flip(0), y.flip(0), side.flip(0), rng)
+    assert shuffled.log_evidence == pytest.approx(direct, rel=1e-9)
+
+
+@pytest.mark.parametrize(("latency", "doubted"), [((0.140, 0.150), True), (None, False)])
+def test_doubted_ranges_take_over_only_when_the_outcomes_favour_them(latency, doubted):
+    # A cell of the model's own family whose release latency (140-150 ms) is beyond the stated
+    # range (40-120 ms): the doubted account explains it and wins; a cell drawn from the
+    # stated ranges keeps them.
+    from sims.projectile import ProjectileCell, ProjectileConfig
+
+    config = ProjectileConfig.drawn(
+        paper_cell(), np.random.default_rng([5, 3]), release_latency=latency
+    )
+    cell = ProjectileCell(seed=5, config=config)
+    ctrl = Controller.preset(
+        "gp-phys", seed=0, refit_every=1, particles=128, residual=False, policy="ts"
+    )
+    model = ctrl.model
+    assert not model.doubted and model.log_doubt_odds == pytest.approx(math.log(0.05 / 0.95))
+    rng = np.random.default_rng(0)
+    for _ in range(40):  # a learning run: the throws go where the model expects success
+        s = float(cell.space.context.sample(rng)[0])
+        a = ctrl.act(s)
+        ctrl.observe(s, a, cell.throw(s, a))
+    model = ctrl.model
+    X, y = ctrl.training_data()
+    assert model.doubted is doubted
+    assert (model.landing_posterior is model.doubt_posterior) is doubted
+    assert model.fit_info["doubted"] is doubted
+    if doubted:
+        assert "doubted" in repr(model)
+    # The odds are the evidences' ratio at the prior odds of 1 : 19.
+    bf = model.doubt_posterior.log_evidence - model.cell_posterior.log_evidence
+    assert model.log_doubt_odds == pytest.approx(bf - math.log(19.0))
+    # Trusting the ranges as stated keeps one account.
+    plain = PhysicsGP(paper_space(), particles=128, residual=False, doubt=False, seed=0)
+    assert plain.doubt_posterior is None and not plain.doubted
+    assert math.isnan(plain.log_doubt_odds)
+    assert not plain.fitted(X[:20], y[:20]).doubted
+
+
 def test_physics_gp_predicts_before_any_throw_and_stays_in_bounds():
     ctrl = Controller.preset("gp-phys", seed=0)
     assert ctrl.model.is_fitted

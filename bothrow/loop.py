@@ -288,6 +288,15 @@ class Refitter:
         self._pending = False
         self._closing = False
         self._lock = threading.Lock()
+        #: Set while the loop's thread waits for a fit: a table being built is cancelled, and
+        #: its model, already fitted, is installed without it.
+        self._urgent = threading.Event()
+        #: Set by the worker whenever it has something new (a fit, a table, its end).
+        self._news = threading.Event()
+        #: The fit whose table is being built (installable at once when the loop waits), and
+        #: whether the waiting loop installed it.
+        self._early: _Fit | None = None
+        self._early_taken = False
         self.installed: _Fit | None = None
         self.fits = 0
         self.failures = 0
@@ -338,8 +347,18 @@ class Refitter:
         return every == 0 or every >= TABLE_MIN_DECISIONS
 
     def _work(self, n: int, seed: int) -> None:
-        with one_thread():
-            self._fit_and_tabulate(n, seed)
+        try:
+            with one_thread():
+                self._fit_and_tabulate(n, seed)
+        finally:
+            self._news.set()
+
+    def _cancelled(self) -> bool:
+        """Whether a table being built is no longer wanted.
+
+        The loop waits for the next fit, took this table's model without it, or is closing.
+        """
+        return self._closing or self._urgent.is_set() or self._early_taken
 
     def _fit_and_tabulate(self, n: int, seed: int) -> None:
         ctrl = self.controller
@@ -362,6 +381,11 @@ class Refitter:
                 self._results.append(_Fit(model, None, seconds, n))
             if not tabulate:
                 return
+        else:
+            # Held for its table, unless the loop has to wait for it meanwhile (wait_for).
+            with self._lock:
+                self._early, self._early_taken = _Fit(model, None, seconds, n), False
+            self._news.set()
         t_table = time.perf_counter()
         table = None
         try:
@@ -373,13 +397,20 @@ class Refitter:
                 np.random.default_rng(seed),
                 size=self.table_size,
                 tolerance=self.tolerance,
+                cancel=self._cancelled,
             )
         except Exception as exc:  # noqa: BLE001 - decisions fall back to optimisation
             log.warning("decision table failed (%r); optimising decisions directly", exc)
         t_table = time.perf_counter() - t_table
         if self.wait_for_table:
             with self._lock:
-                self._results.append(_Fit(model, table, seconds, n, table_seconds=t_table))
+                taken, self._early, self._early_taken = self._early_taken, None, False
+                if not taken:
+                    self._results.append(_Fit(model, table, seconds, n, table_seconds=t_table))
+                else:
+                    self._results.append(
+                        _Fit(model, table, seconds, n, table_only=True, table_seconds=t_table)
+                    )
         elif table is not None:
             with self._lock:
                 self._results.append(
@@ -398,30 +429,44 @@ class Refitter:
         for fit in results:
             self.table_seconds += fit.table_seconds
             if fit.table_only:
-                if self.controller.model is fit.model:
+                if self.controller.model is fit.model and fit.table is not None:
                     self.controller.attach_table(fit.table)
                     self.installed = fit
                 continue
-            self.fits += 1
-            self.fit_seconds += fit.seconds
-            self.done_n = max(self.done_n, fit.n)
-            self.last_finished = fit
-            if fit.model is None:
-                self.failures += 1
-                self.controller.failed_refits += 1
-                warnings.warn(
-                    f"refit on {fit.n} throws failed ({fit.error!r}); keeping the last good model",
-                    FitWarning,
-                    stacklevel=2,
-                )
-            else:
-                self.controller.install(fit.model, fit.table, fit.seconds, n=fit.n)
-                self.installed = fit
-                installed = True
-                log.debug("installed a model fitted on %d throws (%.2f s)", fit.n, fit.seconds)
+            installed = self._finished(fit) or installed
         if self._pending and not self.busy:
             self._start()
         return installed
+
+    def _install_early(self) -> bool:
+        """Install the fit whose table is being built, without it (the loop must wait)."""
+        with self._lock:
+            fit = self._early
+            if fit is None or self._early_taken:
+                return False
+            self._early_taken = True
+        log.debug("installing the model fitted on %d throws before its table", fit.n)
+        return self._finished(fit)
+
+    def _finished(self, fit: _Fit) -> bool:
+        """Count a finished fit and install its model (False for a failed fit)."""
+        self.fits += 1
+        self.fit_seconds += fit.seconds
+        self.done_n = max(self.done_n, fit.n)
+        self.last_finished = fit
+        if fit.model is None:
+            self.failures += 1
+            self.controller.failed_refits += 1
+            warnings.warn(
+                f"refit on {fit.n} throws failed ({fit.error!r}); keeping the last good model",
+                FitWarning,
+                stacklevel=3,
+            )
+            return False
+        self.controller.install(fit.model, fit.table, fit.seconds, n=fit.n)
+        self.installed = fit
+        log.debug("installed a model fitted on %d throws (%.2f s)", fit.n, fit.seconds)
+        return True
 
     def close(self) -> None:
         """Drop a pending request and wait for the running fit to end (it is not installed).
@@ -442,24 +487,32 @@ class Refitter:
         """Wait until a fit on at least ``n`` known outcomes has finished and is installed.
 
         Returns at once when nothing requested could meet it (no fit running or pending). A
-        failed fit ends the wait too (the last good model stays, with its warning).
+        failed fit ends the wait too (the last good model stays, with its warning). A model
+        whose decision table is being built is installed at once, without it, and the table
+        is cancelled, so that the next fit starts: the loop waits for a fit, never for a table.
 
         Returns:
             Seconds waited.
         """
         start = time.perf_counter()
-        while True:
-            self.poll()
-            if self.done_n >= int(n):
-                break
-            thread = self._thread
-            if thread is None or not thread.is_alive():
-                with self._lock:
-                    finished = bool(self._results)
-                if not finished:
+        self._urgent.set()
+        try:
+            while True:
+                self._news.clear()
+                self.poll()
+                self._install_early()
+                if self.done_n >= int(n):
                     break
-                continue
-            thread.join()
+                thread = self._thread
+                if thread is None or not thread.is_alive():
+                    with self._lock:
+                        finished = bool(self._results)
+                    if not finished:
+                        break
+                    continue
+                self._news.wait()
+        finally:
+            self._urgent.clear()
         return time.perf_counter() - start
 
     def wait(self, timeout: float | None = None) -> bool:

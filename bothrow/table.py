@@ -26,7 +26,7 @@ from __future__ import annotations
 import bisect
 import logging
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -222,7 +222,8 @@ def _tabulate(
     size: int,
     tolerance: float,
     refine: int,
-) -> TableEntry:
+    cancel: Callable[[], bool] | None = None,
+) -> TableEntry | None:
     x = torch.linspace(0.0, 1.0, size, dtype=torch.float64)
     A = acq.choose_many(model, x[:, None], action_dim, rng).detach()
     nodes: list[float] = x.tolist()
@@ -233,6 +234,8 @@ def _tabulate(
     for level in range(refine + 1):
         if not todo:
             break
+        if cancel is not None and cancel():
+            return None
         lo = torch.tensor([nodes[i] for i, _ in todo], dtype=torch.float64)
         hi = torch.tensor([nodes[j] for _, j in todo], dtype=torch.float64)
         mids = (0.5 * (lo + hi))[:, None]
@@ -274,6 +277,7 @@ def build_table(
     size: int = 101,
     tolerance: float = 0.01,
     refine: int = 4,
+    cancel: Callable[[], bool] | None = None,
 ) -> DecisionTable | None:
     """Tabulate ``acquisitions``' choices for ``model`` and measure the interpolation error.
 
@@ -289,9 +293,13 @@ def build_table(
         refine: Times a failing interval is split at its midpoint (whose directly optimised
             action becomes a node) and checked again; an interval still failing after that is
             left to direct optimisation.
+        cancel: Checked before each acquisition's search and each refinement round; once it
+            returns True the build stops and returns None (the live loop cancels a table that
+            holds back the fit it is waiting for).
 
     Returns:
-        The table, or None for a context of more than one dimension or when no interval passed.
+        The table, or None for a context of more than one dimension, when no interval passed
+        or when cancelled.
 
     Raises:
         InvalidInput: For ``size < 3``, a negative tolerance or a non-deterministic acquisition.
@@ -311,9 +319,16 @@ def build_table(
     for acq in acquisitions:
         if not acq.deterministic:
             raise InvalidInput(f"acquisition {acq!r} is not deterministic: it cannot be tabulated")
-        entries[id(acq)] = _tabulate(
-            acq, model, action_dim, rng, int(size), float(tolerance), int(refine)
-        )
+    for acq in acquisitions:
+        entry = None
+        if cancel is None or not cancel():
+            entry = _tabulate(
+                acq, model, action_dim, rng, int(size), float(tolerance), int(refine), cancel
+            )
+        if entry is None:
+            log.debug("decision table cancelled after %.2f s", time.perf_counter() - start)
+            return None
+        entries[id(acq)] = entry
         keep[id(acq)] = acq
     seconds = time.perf_counter() - start
     table = DecisionTable(model, entries, keep, action_dim, tolerance, seconds)

@@ -302,6 +302,46 @@ def test_a_fit_that_ends_after_close_builds_no_table(monkeypatch):
     assert ref.installed is None and built == []
 
 
+def test_the_loop_waits_for_a_fit_never_for_a_table(monkeypatch):
+    # The first table is slow: it builds only once it is cancelled (or after a minute, which
+    # would fail the test below). Waiting for a fit installs its model at once, without that
+    # table, and cancels it, so the next fit starts; that fit's table builds normally.
+    import time
+
+    import bothrow.loop
+
+    real = bothrow.loop.build_table
+    calls = []
+
+    def slow_first(*args, cancel=None, **kwargs):
+        calls.append(cancel)
+        if len(calls) == 1:
+            deadline = time.monotonic() + 60.0
+            while not cancel() and time.monotonic() < deadline:
+                time.sleep(0.01)
+        return real(*args, cancel=cancel, **kwargs)
+
+    monkeypatch.setattr(bothrow.loop, "build_table", slow_first)
+    ctrl, cell = _trained(seed=3, n=30)
+    ref = Refitter(ctrl, seed=0, table=True, table_size=5, tolerance=1.0)
+    ref.request()  # nothing newer is waiting, so this fit's table is built (slowly)
+    while not calls:
+        time.sleep(0.01)
+    rng = np.random.default_rng(2)
+    for _ in range(3):
+        s = cell.next_object()
+        a = ctrl.space.action.sample(rng)
+        ctrl.observe(s, a, cell.throw(s, a), refit=False)
+    ref.request()  # pending behind the table
+    ref.wait_for(30)
+    assert ctrl.model_n == 30 and ctrl.table is None  # the model, without its table
+    assert calls[0]() is True  # that table is cancelled
+    assert ref.wait(timeout=120)
+    assert ref.installed.n == 33 and ctrl.model_n == 33
+    assert len(calls) == 2 and ctrl.table is not None and ctrl.table.model is ctrl.model
+    assert ref.fits == 2 and ref.failures == 0
+
+
 @pytest.mark.parametrize("k", [2, 4], ids=["K=2", "K=4"])
 def test_slow_refit_makes_the_loop_wait_exactly_at_the_bound(store, k):
     base = _paper(seed=9, refit_every=1)

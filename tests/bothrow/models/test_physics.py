@@ -296,6 +296,8 @@ def test_mixed_policy_and_residual_scale_are_preset_options():
         Controller.preset("gp-phys:greedy_rate=0.3")
     with pytest.raises(InvalidInput, match="residual_scale=-1"):
         Controller.preset("gp-phys:residual_scale=-1")
+    assert Controller.preset("gp-phys:doubt=0", seed=0).model.doubt_posterior is None
+    assert Controller.preset("gp-phys", seed=0).model.doubt_posterior.doubted
 
 
 def test_posterior_is_the_physics_plus_the_residual():

@@ -136,6 +136,7 @@ class LoopStats:
             ``""`` when it does not test for changes).
         caught_up: Decisions made with the model conditioned on outcomes it had not been
             fitted on (see ``catch_up`` of :func:`run`).
+        catch_up: Whether this session's decisions caught up (the setting it ran with).
     """
 
     run_id: int
@@ -165,6 +166,7 @@ class LoopStats:
     detections: list[Detection] = field(default_factory=list)
     adaptation: str = ""
     caught_up: int = 0
+    catch_up: bool = False
     _recent: deque[int] = field(default_factory=deque, repr=False)
 
     @property
@@ -819,6 +821,7 @@ def run(
         window=window,
         max_staleness=bound,
         adaptation=adapt or "",
+        catch_up=controller.catch_up,
     )
     # Sequence numbers of this session's known outcomes, in the controller's order: a
     # detection's estimated change (a seq) becomes an index into the controller's data.

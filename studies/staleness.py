@@ -185,9 +185,9 @@ def run_variant(
             recs = store.throws(stats.run_id)
     S = eval_contexts(cell, seed, n_eval)
     A = ctrl.best_many(S, rng=np.random.default_rng([seed, 11]))
-    # The greedy policy the loop's next decision would use: with catch-up (background refits,
-    # not --no-catch-up), the final model conditioned on the outcomes it was not fitted on.
-    ctrl.catch_up = "--refit" not in VARIANTS[variant] and "--no-catch-up" not in VARIANTS[variant]
+    # The greedy policy the loop's next decision would use: with catch-up (the loop's setting
+    # in this run), the final model conditioned on the outcomes it was not fitted on.
+    ctrl.catch_up = stats.catch_up
     A_next = ctrl.best_many(S, rng=np.random.default_rng([seed, 11])) if ctrl.catch_up else A
     ctrl.catch_up = False
     outcomes = [int(r.outcome) for r in recs]

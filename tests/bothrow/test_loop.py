@@ -548,6 +548,7 @@ def test_decisions_behind_a_held_refit_fold_in_the_outcomes_they_lack(store, cat
     behind = sum(r.backlog > 0 for r in recs)
     assert behind >= 4
     assert stats.caught_up == (behind if catch_up is None else 0)
+    assert stats.catch_up is (catch_up is None)
     assert ctrl.catch_up is False  # the caller's setting is back after the loop
     assert all(ctrl.space.action.contains(np.array(r.action)) for r in recs)
     if catch_up is None:

@@ -230,6 +230,24 @@ class LoopStats:
         )
 
 
+def _report_ranges(previous: Any, model: Any, n: int) -> None:
+    """Warn when a physics model starts to favour ranges wider than its cell file's."""
+    if not getattr(model, "doubted", False) or getattr(previous, "doubted", False):
+        return
+    beyond = model.beyond_ranges()
+    where = "; ".join(
+        f"{name} {mean:.4g} +- {sd:.2g} (file: {low:.4g} to {high:.4g})"
+        for name, (mean, sd, low, high) in beyond.items()
+    )
+    log.warning(
+        "after %d throws the outcomes favour wider ranges than the cell file's (log odds "
+        "%.1f)%s: check the cell description",
+        n,
+        model.log_doubt_odds,
+        f"; beyond them: {where}" if where else "",
+    )
+
+
 @dataclass(frozen=True)
 class _Fit:
     model: SuccessModel | None
@@ -465,8 +483,10 @@ class Refitter:
                 stacklevel=3,
             )
             return False
+        previous = self.controller.model
         self.controller.install(fit.model, fit.table, fit.seconds, n=fit.n)
         self.installed = fit
+        _report_ranges(previous, fit.model, fit.n)
         log.debug("installed a model fitted on %d throws (%.2f s)", fit.n, fit.seconds)
         return True
 

@@ -158,9 +158,17 @@ class LandingPosterior:
         m = max(0, (self.n_particles - 1).bit_length())
         #: Particles in the prior's unit cube, ``N x 6``.
         self.U = torch.as_tensor(sobol.random_base2(m)[: self.n_particles], dtype=torch.float64)
+        # A bucket narrower than the object is no cell: such particles of the doubted priors
+        # carry no prior weight (the stated ranges cannot produce one).
+        feasible = self.feasible(self.U)
+        n_ok = int(feasible.sum())
+        if n_ok == 0:
+            raise InvalidInput("no particle of the prior has a bucket wider than the object")
         #: Normalised log weights, ``N``.
-        self.logw = torch.full(
-            (self.n_particles,), -math.log(self.n_particles), dtype=torch.float64
+        self.logw = torch.where(
+            feasible,
+            torch.full((self.n_particles,), -math.log(n_ok), dtype=torch.float64),
+            torch.full((self.n_particles,), -math.inf, dtype=torch.float64),
         )
         #: Log likelihood of the data seen so far under each particle, ``N``.
         self.loglik = torch.zeros(self.n_particles, dtype=torch.float64)
@@ -169,13 +177,19 @@ class LandingPosterior:
         self._data: tuple[Tensor, Tensor, Tensor] | None = None
         #: Diagnostics of the last update (effective sample size, resampled, acceptance).
         self.info: dict[str, Any] = {}
-        self._set_prediction(np.arange(self.n_predict) % self.n_particles)
+        ok = np.flatnonzero(feasible.numpy())
+        self._set_prediction(ok[np.arange(self.n_predict) % ok.size])
 
     # -- the landing model ----------------------------------------------------------------------
 
     def theta(self, U: Tensor | None = None) -> Tensor:
         """Particles (``N x 6``, or ``U``'s) in SI units, columns :data:`THETA_NAMES`."""
         return self.description.theta_from_unit(self.U if U is None else U, self.doubted)
+
+    def feasible(self, U: Tensor) -> Tensor:
+        """Which particles ``U`` (``N x 6``, unit cube) are cells: openings wider than objects."""
+        th = self.theta(U)
+        return th[:, 1] - th[:, 0] > 2.0 * self.description.object_radius
 
     def _si(self, X: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """``(s, t, y, z)`` in SI units from joint unit-cube points ``b x d``."""
@@ -322,6 +336,8 @@ class LandingPosterior:
             step = torch.as_tensor(rng.standard_normal((n, dim)), dtype=U.dtype) @ chol.mT
             prop = U + step
             inside = ((prop >= 0.0) & (prop <= 1.0)).all(-1)
+            if self.doubted:
+                inside = inside & self.feasible(prop.clamp(0.0, 1.0))
             ll_prop = torch.full_like(loglik, -math.inf)
             if bool(inside.any()):
                 ll_prop[inside] = self.loglik_of(prop[inside], X, y, side)
@@ -516,6 +532,25 @@ class PhysicsGP(GPClassifier):
     def doubted(self) -> bool:
         """Whether the outcomes favour the doubted ranges, so the model predicts with them."""
         return self.doubt_posterior is not None and self.log_doubt_odds > 0.0
+
+    def beyond_ranges(self) -> dict[str, tuple[float, float, float, float]]:
+        """The unknowns the doubted account places outside the cell file's ranges.
+
+        Returns:
+            ``name -> (posterior mean, sd, stated low, stated high)``, SI units, for each
+            unknown whose mean under the doubted account lies outside its stated range; empty
+            while the stated ranges are favoured (:attr:`doubted` False).
+        """
+        if not self.doubted:
+            return {}
+        assert self.doubt_posterior is not None
+        out = {}
+        summary = self.doubt_posterior.summary()
+        for name, prior in zip(THETA_NAMES, self.description.priors, strict=True):
+            mean, sd = summary[name]
+            if not prior.low <= mean <= prior.high:
+                out[name] = (mean, sd, prior.low, prior.high)
+        return out
 
     @property
     def landing_posterior(self) -> LandingPosterior:

@@ -1,4 +1,5 @@
 import dataclasses
+import logging
 import math
 
 import numpy as np
@@ -160,8 +161,29 @@ def test_evidence_is_the_marginal_likelihood_under_the_prior_particles():
     assert shuffled.log_evidence == pytest.approx(direct, rel=1e-9)
 
 
+def test_doubted_priors_hold_no_bucket_narrower_than_the_object():
+    X, y, side, _ = _own_family_data(40, seed=3, sides=True)
+    post = LandingPosterior(paper_cell(), paper_space(), sides=True, seed=0, doubted=True)
+    ok = post.feasible(post.U)
+    assert 0 < int(ok.sum()) < post.n_particles  # the widened walls can cross
+    assert bool(torch.isinf(post.logw[~ok]).all()) and bool(torch.isfinite(post.logw[ok]).all())
+    assert torch.exp(post.logw).sum().item() == pytest.approx(1.0)
+    th = post._theta_pred
+    assert bool((th[:, 1] - th[:, 0] > 2 * paper_cell().object_radius).all())
+    rng = np.random.default_rng(0)
+    moved = []
+    for k in (10, 20, 30, 40):
+        post = post.updated(X[:k], y[:k], side[:k], rng)
+        moved.append(post.info["resampled"])
+    assert any(moved)  # the particles were resampled and moved, and stayed cells
+    alive = torch.isfinite(post.logw)
+    assert bool(post.feasible(post.U)[alive].all())
+    stated = LandingPosterior(paper_cell(), paper_space(), seed=0)
+    assert bool(stated.feasible(stated.U).all())
+
+
 @pytest.mark.parametrize(("latency", "doubted"), [((0.140, 0.150), True), (None, False)])
-def test_doubted_ranges_take_over_only_when_the_outcomes_favour_them(latency, doubted):
+def test_doubted_ranges_take_over_only_when_the_outcomes_favour_them(latency, doubted, caplog):
     # A cell of the model's own family whose release latency (140-150 ms) is beyond the stated
     # range (40-120 ms): the doubted account explains it and wins; a cell drawn from the
     # stated ranges keeps them.
@@ -188,6 +210,19 @@ def test_doubted_ranges_take_over_only_when_the_outcomes_favour_them(latency, do
     assert model.fit_info["doubted"] is doubted
     if doubted:
         assert "doubted" in repr(model)
+        # The operator is told, once, which unknowns lie beyond the file's ranges.
+        beyond = model.beyond_ranges()
+        assert beyond and all(not lo <= m <= hi for m, _, lo, hi in beyond.values())
+        import bothrow.loop
+
+        with caplog.at_level(logging.WARNING, logger="bothrow.loop"):
+            bothrow.loop._report_ranges(None, model, 40)
+            bothrow.loop._report_ranges(model, model, 41)  # already doubted: no repeat
+        (record,) = caplog.records
+        assert "after 40 throws" in record.getMessage()
+        assert all(name in record.getMessage() for name in beyond)
+    else:
+        assert model.beyond_ranges() == {}
     # The odds are the evidences' ratio at the prior odds of 1 : 19.
     bf = model.doubt_posterior.log_evidence - model.cell_posterior.log_evidence
     assert model.log_doubt_odds == pytest.approx(bf - math.log(19.0))

@@ -137,6 +137,8 @@ class LoopStats:
         caught_up: Decisions made with the model conditioned on outcomes it had not been
             fitted on (see ``catch_up`` of :func:`run`).
         catch_up: Whether this session's decisions caught up (the setting it ran with).
+        ranges_doubted: Whether the current model (a physics-informed one) predicts with its
+            cell file's ranges doubted (:attr:`~bothrow.models.PhysicsGP.doubted`).
     """
 
     run_id: int
@@ -167,6 +169,7 @@ class LoopStats:
     adaptation: str = ""
     caught_up: int = 0
     catch_up: bool = False
+    ranges_doubted: bool = False
     _recent: deque[int] = field(default_factory=deque, repr=False)
 
     @property
@@ -207,6 +210,7 @@ class LoopStats:
             f"unknown {self.unknown}, refits {self.refits} (last {refit}, n={self.model_n}), "
             f"backlog {self.backlog}{bound}, waited {self.waits}x ({self.wait_s:.1f} s)"
             + (f", caught up {self.caught_up} decisions" if self.caught_up else "")
+            + (", cell file's ranges doubted" if self.ranges_doubted else "")
             + self._changes()
         )
 
@@ -643,6 +647,7 @@ def _sync(stats: LoopStats, refitter: Refitter) -> None:
         stats.last_table_s = fit.table_seconds
         stats.model_n = fit.n
         stats.table = None if fit.table is None else fit.table.summary()
+    stats.ranges_doubted = bool(getattr(refitter.controller.model, "doubted", False))
 
 
 def allowed_lag(n: int, max_staleness: int | None, fraction: float | None) -> int | None:

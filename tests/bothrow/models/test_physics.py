@@ -221,6 +221,11 @@ def test_doubted_ranges_take_over_only_when_the_outcomes_favour_them(latency, do
         (record,) = caplog.records
         assert "after 40 throws" in record.getMessage()
         assert all(name in record.getMessage() for name in beyond)
+        # The progress line says so while it lasts.
+        stats = bothrow.loop.LoopStats(run_id=1, first_seq=1)
+        assert "ranges doubted" not in stats.line()
+        bothrow.loop._sync(stats, bothrow.loop.Refitter(ctrl, background=False))
+        assert stats.ranges_doubted and "cell file's ranges doubted" in stats.line()
     else:
         assert model.beyond_ranges() == {}
     # The odds are the evidences' ratio at the prior odds of 1 : 19.

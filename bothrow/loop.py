@@ -536,7 +536,9 @@ class Refitter:
                     if not finished:
                         break
                     continue
-                self._news.wait()
+                # The worker signals news; the timeout covers its last moments, between its
+                # final signal and its end, when a pending fit cannot start yet.
+                self._news.wait(0.05)
         finally:
             self._urgent.clear()
         return time.perf_counter() - start

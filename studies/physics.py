@@ -163,6 +163,7 @@ def run_world(
     points = set(scoring_points(throws, dense, every))
     outcomes: list[int] = []
     reasons: list[str] = []
+    doubt: list[float] = []  # the doubted account's log odds after each throw (physics models)
     n_train: list[int] = []
     esr: list[float] = []
     decide = fit = 0.0
@@ -186,6 +187,8 @@ def run_world(
         fit += time.perf_counter() - t2
         outcomes.append(int(r.code))
         reasons.append(r.reason)
+        if hasattr(ctrl.model, "log_doubt_odds"):
+            doubt.append(round(float(ctrl.model.log_doubt_odds), 3))
         if i in points:
             score(i)
     run = {
@@ -200,6 +203,7 @@ def run_world(
         "decide_seconds": decide,
         "fit_seconds": fit,
         "failed_refits": ctrl.failed_refits,
+        "log_doubt_odds": doubt,
         "ceiling": float(np.mean(ceiling(cell, S_eval, seed, repeats))),
     }
     if save:

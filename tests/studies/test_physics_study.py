@@ -1,6 +1,7 @@
 import json
 
 import numpy as np
+import pytest
 
 from studies.physics import main, make_world, scoring_points
 
@@ -30,6 +31,25 @@ def test_the_study_runs_end_to_end_on_a_tiny_budget(tmp_path):
         assert 0.0 <= s["ceiling"] <= 1.0 and np.all(np.asarray(s["mean"]) <= 1.0)
     assert (folder / "physics.png").stat().st_size > 0
     assert len(list((folder / "runs").glob("*.json"))) == 4
+    # A physics run records the doubted account's odds after each throw; gp has none.
+    phys = json.loads((folder / "runs" / "prior-gp-phys-sides-0.json").read_text())
+    plain = json.loads((folder / "runs" / "prior-gp-0.json").read_text())
+    assert len(phys["log_doubt_odds"]) == 3 and plain["log_doubt_odds"] == []
+
+
+def test_doubt_trace_replays_the_study_runs_training(tmp_path, capsys):
+    from studies.doubt_trace import main as trace_main
+    from studies.physics import run_world
+
+    run = run_world("prior", "gp-phys:particles=64", 0, 4, 1, 4, 3, 2, (0.105, 0.135))
+    assert trace_main(["--presets", "gp-phys:particles=64", "--seeds", "0", "--throws", "4"]) == 0
+    row = [line for line in capsys.readouterr().out.splitlines() if "| prior |" in line][0]
+    # The same throws as the scored run: the same successes, and its last odds.
+    assert f"| {sum(o == 1 for o in run['outcomes'])}/4 |" in row
+    final = float(row.split("|")[6])
+    assert final == pytest.approx(run["log_doubt_odds"][-1], abs=0.006)
+    with pytest.raises(SystemExit, match="not physics-informed"):
+        trace_main(["--presets", "gp", "--throws", "1"])
 
 
 def _run(n_train, esr, seed):

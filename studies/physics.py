@@ -253,7 +253,8 @@ def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
     # The same, against what the world allows: 90% of the mean ceiling.
     out["to_90c"], out["to_90c_ci"] = reach_of_ceiling(n_train, curves, out["ceiling"])
     for n in (0, 5, 10, 15, 30, 100, 300):
-        out[f"esr_{n}"] = esr_at(n_train, mean, n)
+        # Only where every run was scored: a column never carries an earlier score forward.
+        out[f"esr_{n}"] = esr_at(n_train, mean, n) if n in shared else float("nan")
     last = float(mean[-1])
     out["esr_end"] = last
     out["esr_end_ci"] = bootstrap_ci(curves[:, -1], np.mean)

@@ -74,3 +74,9 @@ def test_runs_scored_on_different_schedules_are_summarised_at_their_shared_point
     out = summarise([a, b])
     np.testing.assert_array_equal(out["n_train"], [0, 1, 2, 4])
     np.testing.assert_allclose(out["mean"], [0.2, 0.3, 0.4, 0.6])
+    # A column is a score every run has, never an earlier one carried forward.
+    c = _run([0, 5, 10], [0.1, 0.5, 0.9], 0)
+    d = _run([0, 10], [0.3, 0.7], 1)
+    out = summarise([c, d])
+    assert out["esr_0"] == pytest.approx(0.2) and out["esr_10"] == pytest.approx(0.8)
+    assert np.isnan(out["esr_5"])

@@ -44,8 +44,8 @@ def trace(world: str, preset: str, seed: int, throws: int) -> dict[str, float | 
         r = cell.throw(s, a)
         ctrl.observe(s, a, r)
         successes += int(r.code == 1)
-        odds.append(float(ctrl.model.log_doubt_odds))
-        if first is None and ctrl.model.doubted:
+        odds.append(float(getattr(ctrl.model, "log_doubt_odds")))  # noqa: B009 - typed as Any
+        if first is None and getattr(ctrl.model, "doubted"):  # noqa: B009
             first = i
     top = int(np.argmax(odds))
     return {

@@ -187,8 +187,9 @@ def run_world(
         fit += time.perf_counter() - t2
         outcomes.append(int(r.code))
         reasons.append(r.reason)
-        if hasattr(ctrl.model, "log_doubt_odds"):
-            doubt.append(round(float(ctrl.model.log_doubt_odds), 3))
+        odds = getattr(ctrl.model, "log_doubt_odds", None)  # physics models only
+        if odds is not None:
+            doubt.append(round(float(odds), 3))
         if i in points:
             score(i)
     run = {

@@ -487,24 +487,18 @@ class PhysicsGP(GPClassifier):
         self.gp_options = dict(gp_options)
         self.doubt = bool(doubt)
         if _posterior is None:
+
+            def account(doubted: bool) -> LandingPosterior:
+                return LandingPosterior(
+                    description, space, self.sides, particles, predict_particles, seed=seed,
+                    doubted=doubted,
+                )  # fmt: skip
+
             #: The posterior over the cell with the ranges as stated.
-            self.cell_posterior = LandingPosterior(
-                description, space, self.sides, particles, predict_particles, seed=seed
-            )
+            self.cell_posterior = account(False)
             #: The posterior with the ranges doubted (None: not kept).
-            self.doubt_posterior = (
-                LandingPosterior(
-                    description,
-                    space,
-                    self.sides,
-                    particles,
-                    predict_particles,
-                    seed=seed,
-                    doubted=True,
-                )
-                if self.doubt and description.range_doubt > 0.0
-                else None
-            )
+            keep = self.doubt and description.range_doubt > 0.0
+            self.doubt_posterior = account(True) if keep else None
         else:
             self.cell_posterior, self.doubt_posterior = _posterior, _doubt
         super().__init__(space.dim, _gp=_gp, **gp_options)

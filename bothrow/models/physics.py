@@ -147,6 +147,8 @@ class LandingPosterior:
         self.delay_nodes = int(delay_nodes)
         self.moves = int(moves)
         self.doubted = bool(doubted)
+        #: Seed of the initial Sobol sample (:meth:`fresh` starts from the same one).
+        self.seed = int(seed)
         self._columns = _physics_columns(space)
         lo = np.concatenate([space.context.lower_array, space.action.lower_array])
         hi = np.concatenate([space.context.upper_array, space.action.upper_array])
@@ -179,6 +181,20 @@ class LandingPosterior:
         self.info: dict[str, Any] = {}
         ok = np.flatnonzero(feasible.numpy())
         self._set_prediction(ok[np.arange(self.n_predict) % ok.size])
+
+    def fresh(self) -> LandingPosterior:
+        """This posterior's prior: the same settings and initial particles, no outcomes seen."""
+        return LandingPosterior(
+            self.description,
+            self.space,
+            self.sides,
+            self.n_particles,
+            self.n_predict,
+            self.delay_nodes,
+            self.moves,
+            self.seed,
+            self.doubted,
+        )
 
     # -- the landing model ----------------------------------------------------------------------
 
@@ -624,12 +640,40 @@ class PhysicsGP(GPClassifier):
         return new
 
     def restarted(self, transfer: bool = False) -> GPClassifier:
-        """Not available: the particle posterior is its own account of a changed cell.
+        """The model a detected change of the cell starts from: the cell's account afresh.
 
-        Raises:
-            NotImplementedError: Always (an adaptation keeps warm-starting this model).
+        What the model becomes after :meth:`~bothrow.controller.Controller.adapt`. A change of
+        the cell (a longer release delay, a moved bucket) is a change of its unknowns, so the
+        particle posteriors start again from the cell file's priors and the changed cell is
+        learnt as a new one is, from the outcomes since the change; the residual keeps its
+        hyper-parameters and none of its posterior (:meth:`GPClassifier.restarted`).
+
+        Args:
+            transfer: The same for this model: the residual's posterior is what the physics
+                got wrong about the old cell, relative to the old cell's unknowns, and the
+                particles that defined it are gone.
         """
-        raise NotImplementedError("a physics-informed model does not start afresh")
+        del transfer
+        gp = _LatentGP(
+            torch.full((1, self.dim), 0.5, dtype=torch.float64), self.kernel, self.priors
+        )
+        gp.covar_module.load_state_dict(self.model.covar_module.state_dict())
+        gp.mean_module.load_state_dict(self.model.mean_module.state_dict())
+        doubt = self.doubt_posterior
+        new = PhysicsGP(
+            self.space,
+            self.description,
+            self.sides,
+            residual=self.residual,
+            residual_scale=self.residual_scale,
+            doubt=self.doubt,
+            _posterior=self.cell_posterior.fresh(),
+            _doubt=None if doubt is None else doubt.fresh(),
+            _gp=gp,
+            **self.gp_options,
+        )
+        new._fitted = False
+        return new
 
     def sample_prior_means(self, generator: torch.Generator, n: int) -> Callable[..., Tensor]:
         """The physics of ``n`` particles drawn from the posterior, on the probit scale.

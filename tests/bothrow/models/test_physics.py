@@ -353,3 +353,30 @@ def test_posterior_is_the_physics_plus_the_residual():
     )
     constant = model.model.mean_module.constant.detach()
     torch.testing.assert_close(mu.squeeze(-1), physics + constant, atol=1e-9, rtol=0)
+
+
+def test_restarted_learns_a_changed_cell_afresh_and_keeps_the_residuals_hyperparameters():
+    X, y, side, _ = _own_family_data(60, seed=4, sides=True)
+    old = PhysicsGP(paper_space(), sides=True, seed=2).fitted(X, y, seed=0, side=side)
+    new = old.restarted()
+    prior = PhysicsGP(paper_space(), sides=True, seed=2)
+    # The account of the cell is the cell file's prior again, particle for particle.
+    pairs = ((new.cell_posterior, prior.cell_posterior), (new.doubt_posterior, prior.doubt_posterior))
+    for a, b in pairs:
+        assert torch.equal(a.U, b.U) and torch.equal(a.logw, b.logw) and a.log_evidence == 0.0
+    assert not torch.equal(new.cell_posterior.U, old.cell_posterior.U)
+    # The residual keeps its hyper-parameters and none of its posterior.
+    assert torch.equal(new.model.covar_module.outputscale, old.model.covar_module.outputscale)
+    assert torch.equal(
+        new.model.covar_module.base_kernel.lengthscale,
+        old.model.covar_module.base_kernel.lengthscale,
+    )
+    assert not new._fitted and new.restarted(transfer=True).cell_posterior.n_particles == 512
+    # Fitted on the changed cell's throws alone, its account of the cell is a new model's.
+    X2, y2, side2, _ = _own_family_data(60, seed=5, sides=True)
+    for k in range(10, 61, 10):  # sequential refits, as the controller's after the change
+        new = new.fitted(X2[:k], y2[:k], seed=k, side=side2[:k])
+        prior = prior.fitted(X2[:k], y2[:k], seed=k, side=side2[:k])
+    assert new.cell_posterior.summary() == prior.cell_posterior.summary()
+    assert torch.equal(new.cell_posterior.logw, prior.cell_posterior.logw)
+    assert old.cell_posterior.summary() != new.cell_posterior.summary()  # old is unchanged

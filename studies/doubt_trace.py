@@ -15,13 +15,19 @@ from __future__ import annotations
 
 import argparse
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from typing import Any
 
 import numpy as np
 
 
-def trace(world: str, preset: str, seed: int, throws: int) -> dict[str, float | int | None]:
-    """One replayed run: the doubted account's log odds after each throw, summarised."""
+def replay(world: str, preset: str, seed: int, throws: int) -> Iterator[tuple[int, Any, Any, Any]]:
+    """The training throws of one physics-study run, without its scoring.
+
+    Yields ``(i, controller, cell, outcome)`` after the ``i``-th throw has been observed (the
+    controller refitted on it): the study's world, seeds and contexts, so the controller is the
+    scored run's.
+    """
     import torch
 
     from bothrow import Controller
@@ -32,17 +38,23 @@ def trace(world: str, preset: str, seed: int, throws: int) -> dict[str, float | 
     cell = make_world(world, seed)
     name, options = parse_preset(preset)
     ctrl = Controller.preset(name, seed=seed, refit_every=1, **options)
-    if not hasattr(ctrl.model, "log_doubt_odds"):
-        raise SystemExit(f"preset {preset!r} is not physics-informed: it has no doubted account")
     ctx_rng = np.random.default_rng([seed, 1])  # the study's contexts
-    odds: list[float] = []
-    first = None
-    successes = 0
     for i in range(1, throws + 1):
         s = float(cell.space.context.sample(ctx_rng)[0])
         a = ctrl.act(s)
         r = cell.throw(s, a)
         ctrl.observe(s, a, r)
+        yield i, ctrl, cell, r
+
+
+def trace(world: str, preset: str, seed: int, throws: int) -> dict[str, float | int | None]:
+    """One replayed run: the doubted account's log odds after each throw, summarised."""
+    odds: list[float] = []
+    first = None
+    successes = 0
+    for i, ctrl, _, r in replay(world, preset, seed, throws):
+        if not hasattr(ctrl.model, "log_doubt_odds"):
+            raise SystemExit(f"preset {preset!r} is not physics-informed: no doubted account")
         successes += int(r.code == 1)
         odds.append(float(getattr(ctrl.model, "log_doubt_odds")))  # noqa: B009 - typed as Any
         if first is None and getattr(ctrl.model, "doubted"):  # noqa: B009

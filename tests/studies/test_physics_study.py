@@ -52,6 +52,22 @@ def test_doubt_trace_replays_the_study_runs_training(tmp_path, capsys):
         trace_main(["--presets", "gp", "--throws", "1"])
 
 
+def test_greedy_spread_refits_the_replayed_runs_throws(capsys):
+    from studies.greedy_spread import main as spread_main
+
+    argv = ["--preset", "gp-phys:particles=64", "--seed", "0", "--at", "2", "--fits", "2"]
+    argv += ["--predict-particles", "4", "--reference", "256", "--eval-contexts", "4"]
+    assert spread_main(argv) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("truth: bucket_near ")
+    own = float(out.split("the run's model ESR ")[1].split()[0])
+    fits = out.split("4 prediction particles: ESR mean ")[1]
+    assert 0.0 <= own <= 1.0 and "2 fits)" in fits
+    assert "reference (256 particles): bucket_near " in out
+    with pytest.raises(SystemExit):
+        spread_main(["--world", "rim"])
+
+
 def _run(n_train, esr, seed):
     return {
         "n_train": n_train,

@@ -361,8 +361,10 @@ def test_restarted_learns_a_changed_cell_afresh_and_keeps_the_residuals_hyperpar
     new = old.restarted()
     prior = PhysicsGP(paper_space(), sides=True, seed=2)
     # The account of the cell is the cell file's prior again, particle for particle.
-    pairs = ((new.cell_posterior, prior.cell_posterior), (new.doubt_posterior, prior.doubt_posterior))
-    for a, b in pairs:
+    for a, b in (
+        (new.cell_posterior, prior.cell_posterior),
+        (new.doubt_posterior, prior.doubt_posterior),
+    ):
         assert torch.equal(a.U, b.U) and torch.equal(a.logw, b.logw) and a.log_evidence == 0.0
     assert not torch.equal(new.cell_posterior.U, old.cell_posterior.U)
     # The residual keeps its hyper-parameters and none of its posterior.

@@ -4,7 +4,8 @@ Replays a run of ``bothrow study physics`` (:func:`studies.doubt_trace.replay`: 
 world, seeds and contexts) and, after each throw of ``--at``, scores the greedy policy at the
 study's scoring contexts for
 
-* the run's own model;
+* the run's own model, and the same model refitted once more on the same throws (a warm
+  refit from itself: the residual gets another round of steps);
 * fresh models fitted on the same throws with ``--fits`` other seeds (the particles' moves and
   the prediction particles drawn anew), for each number of prediction particles in
   ``--predict-particles``: the spread of these ESRs is the fit's own randomness, and their mean
@@ -91,7 +92,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         X, y = ctrl.training_data()
         side = ctrl.miss_sides()
         own = _esr(ctrl, model, cell, S_eval, args.seed)
-        print(f"\nafter {i} throws: the run's model ESR {own:.3f}")
+        again = _esr(ctrl, model.fitted(X, y, seed=1, side=side), cell, S_eval, args.seed)
+        print(f"\nafter {i} throws: the run's model ESR {own:.3f}; refitted once more {again:.3f}")
         for n_pred in args.predict_particles:
             esr = [
                 _esr(

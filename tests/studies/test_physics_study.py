@@ -60,9 +60,10 @@ def test_greedy_spread_refits_the_replayed_runs_throws(capsys):
     assert spread_main(argv) == 0
     out = capsys.readouterr().out
     assert out.startswith("truth: bucket_near ")
-    own = float(out.split("the run's model ESR ")[1].split()[0])
+    own = float(out.split("the run's model ESR ")[1].split(";")[0])
+    again = float(out.split("refitted once more ")[1].split()[0])
     fits = out.split("4 prediction particles: ESR mean ")[1]
-    assert 0.0 <= own <= 1.0 and "2 fits)" in fits
+    assert 0.0 <= own <= 1.0 and 0.0 <= again <= 1.0 and "2 fits)" in fits
     assert "reference (256 particles): bucket_near " in out
     with pytest.raises(SystemExit):
         spread_main(["--world", "rim"])

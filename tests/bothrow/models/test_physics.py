@@ -382,3 +382,27 @@ def test_restarted_learns_a_changed_cell_afresh_and_keeps_the_residuals_hyperpar
     assert new.cell_posterior.summary() == prior.cell_posterior.summary()
     assert torch.equal(new.cell_posterior.logw, prior.cell_posterior.logw)
     assert old.cell_posterior.summary() != new.cell_posterior.summary()  # old is unchanged
+
+
+def test_a_physics_controller_adapts_by_restarting_its_account_of_the_cell():
+    from sims import ProjectileCell
+
+    cell = ProjectileCell(seed=4)
+    ctrl = Controller.preset("gp-phys", seed=0, refit_every=0, particles=64, policy="greedy")
+    rng = np.random.default_rng(1)
+    S, A = cell.space.context.sample(rng, 20)[:, 0], cell.space.action.sample(rng, 20)
+    for s, a in zip(S, A, strict=True):
+        ctrl.observe(s, a, cell.throw(s, a))
+    ctrl.refit()
+    old = ctrl.model
+    ctrl.adapt(12, "window")
+    ctrl.refit()
+    new = ctrl.model
+    assert isinstance(new, PhysicsGP) and new is not old
+    # Trained on the 8 throws since the change alone, from the cell file's prior particles.
+    assert new.train_inputs[0].shape[0] == 8 and new.cell_posterior._data[0].shape[0] == 8
+    fresh = old.cell_posterior.fresh().updated(
+        *(t[12:] for t in old.cell_posterior._data), np.random.default_rng(0)
+    )
+    assert new.cell_posterior.log_evidence == pytest.approx(fresh.log_evidence, abs=1e-9)
+    assert new.cell_posterior.log_evidence != pytest.approx(old.cell_posterior.log_evidence)

@@ -25,8 +25,8 @@ def replay(world: str, preset: str, seed: int, throws: int) -> Iterator[tuple[in
     """The training throws of one physics-study run, without its scoring.
 
     Yields ``(i, controller, cell, outcome)`` after the ``i``-th throw has been observed (the
-    controller refitted on it): the study's world, seeds and contexts, so the controller is the
-    scored run's.
+    controller refitted on it), and first ``(0, controller, cell, None)`` before any throw: the
+    study's world, seeds and contexts, so the controller is the scored run's.
     """
     import torch
 
@@ -39,6 +39,7 @@ def replay(world: str, preset: str, seed: int, throws: int) -> Iterator[tuple[in
     name, options = parse_preset(preset)
     ctrl = Controller.preset(name, seed=seed, refit_every=1, **options)
     ctx_rng = np.random.default_rng([seed, 1])  # the study's contexts
+    yield 0, ctrl, cell, None
     for i in range(1, throws + 1):
         s = float(cell.space.context.sample(ctx_rng)[0])
         a = ctrl.act(s)
@@ -53,8 +54,10 @@ def trace(world: str, preset: str, seed: int, throws: int) -> dict[str, float | 
     first = None
     successes = 0
     for i, ctrl, _, r in replay(world, preset, seed, throws):
-        if not hasattr(ctrl.model, "log_doubt_odds"):
-            raise SystemExit(f"preset {preset!r} is not physics-informed: no doubted account")
+        if i == 0:
+            if not hasattr(ctrl.model, "log_doubt_odds"):
+                raise SystemExit(f"preset {preset!r} is not physics-informed: no doubted account")
+            continue
         successes += int(r.code == 1)
         odds.append(float(getattr(ctrl.model, "log_doubt_odds")))  # noqa: B009 - typed as Any
         if first is None and getattr(ctrl.model, "doubted"):  # noqa: B009

@@ -80,7 +80,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         p.error("--at and --fits must be >= 1")
     at = set(args.at)
     for i, ctrl, cell, _ in replay(args.world, args.preset, args.seed, max(at)):
-        if i == 1:
+        if i == 0:
             S_eval = cell.space.context.sample(
                 np.random.default_rng([args.seed, 7]), args.eval_contexts
             )[:, 0]

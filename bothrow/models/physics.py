@@ -610,18 +610,7 @@ class PhysicsGP(GPClassifier):
         t_physics = time.perf_counter() - start
 
         def make(gp: _LatentGP) -> GPClassifier:
-            return PhysicsGP(
-                self.space,
-                self.description,
-                self.sides,
-                residual=self.residual,
-                residual_scale=self.residual_scale,
-                doubt=self.doubt,
-                _posterior=posterior,
-                _doubt=doubt,
-                _gp=gp,
-                **self.gp_options,
-            )
+            return self._like(posterior, doubt, gp)
 
         if not self.residual:
             new = make(self.model)
@@ -654,26 +643,31 @@ class PhysicsGP(GPClassifier):
                 particles that defined it are gone.
         """
         del transfer
-        gp = _LatentGP(
-            torch.full((1, self.dim), 0.5, dtype=torch.float64), self.kernel, self.priors
-        )
-        gp.covar_module.load_state_dict(self.model.covar_module.state_dict())
-        gp.mean_module.load_state_dict(self.model.mean_module.state_dict())
         doubt = self.doubt_posterior
-        new = PhysicsGP(
+        new = self._like(
+            self.cell_posterior.fresh(),
+            None if doubt is None else doubt.fresh(),
+            GPClassifier.restarted(self).model,  # the residual's hyper-parameters, no posterior
+        )
+        new._fitted = False
+        return new
+
+    def _like(
+        self, posterior: LandingPosterior, doubt: LandingPosterior | None, gp: _LatentGP
+    ) -> PhysicsGP:
+        """A model with this one's settings around the given accounts of the cell and residual."""
+        return PhysicsGP(
             self.space,
             self.description,
             self.sides,
             residual=self.residual,
             residual_scale=self.residual_scale,
             doubt=self.doubt,
-            _posterior=self.cell_posterior.fresh(),
-            _doubt=None if doubt is None else doubt.fresh(),
+            _posterior=posterior,
+            _doubt=doubt,
             _gp=gp,
             **self.gp_options,
         )
-        new._fitted = False
-        return new
 
     def sample_prior_means(self, generator: torch.Generator, n: int) -> Callable[..., Tensor]:
         """The physics of ``n`` particles drawn from the posterior, on the probit scale.

@@ -873,26 +873,110 @@ _GH_X, _GH_W = (
 )
 
 
+def _matern52_parts(r2: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    """Matern-5/2 factors at squared distances ``r2``.
+
+    Returns ``1 + sqrt5 r + 5/3 r^2``, ``1 + sqrt5 r`` and ``exp(-sqrt5 r)``; the unit-scale
+    kernel is the first times the last.
+    """
+    r = r2.clamp_min(1e-30).sqrt()
+    s5r = math.sqrt(5.0) * r
+    poly = 1.0 + s5r
+    return poly + (5.0 / 3.0) * r2.clamp_min(0.0), poly, torch.exp(-s5r)
+
+
+def _sq_dist(A: Tensor, B: Tensor) -> Tensor:
+    """Squared distances between the rows of ``A`` and of ``B`` (as one product)."""
+    return (A * A).sum(-1, keepdim=True) - 2.0 * A @ B.mT + (B * B).sum(-1).unsqueeze(-2)
+
+
+def _sum_to(g: Tensor, shape: torch.Size) -> Tensor:
+    """``g`` summed over the leading dimensions that broadcasting added to ``shape``."""
+    while g.ndim > len(shape):
+        g = g.sum(0)
+    return g
+
+
+class _Matern52(torch.autograd.Function):
+    """``outputscale * k(A, B)`` for inputs already divided by the lengthscales.
+
+    The kernel's gradient is written out, ``dk/d(r^2) = -(5/6) (1 + sqrt5 r) exp(-sqrt5 r)``:
+    one pass over the ``n1 x n2`` matrix where autograd would take one per operation.
+    """
+
+    @staticmethod
+    def forward(ctx: Any, A: Tensor, B: Tensor, outputscale: Tensor) -> Tensor:
+        full, poly, e = _matern52_parts(_sq_dist(A, B))
+        ctx.save_for_backward(A, B, outputscale, full, poly, e)
+        return outputscale * full * e
+
+    @staticmethod
+    def backward(ctx: Any, g: Tensor) -> tuple[Tensor | None, ...]:
+        A, B, outputscale, full, poly, e = ctx.saved_tensors
+        G = g * poly * e * (-(5.0 / 6.0) * outputscale)  # d loss / d r^2
+        gA = gB = g_os = None
+        if ctx.needs_input_grad[0]:
+            gA = _sum_to(2.0 * (G.sum(-1, keepdim=True) * A - G @ B), A.shape)
+        if ctx.needs_input_grad[1]:
+            gB = _sum_to(2.0 * (G.sum(-2).unsqueeze(-1) * B - G.mT @ A), B.shape)
+        if ctx.needs_input_grad[2]:
+            g_os = (g * full * e).sum().reshape(outputscale.shape)
+        return gA, gB, g_os
+
+
 def _matern52(X1: Tensor, X2: Tensor, lengthscale: Tensor, outputscale: Tensor) -> Tensor:
     """Scaled ARD Matern-5/2 kernel matrix ``n1 x n2`` (gpytorch's ``MaternKernel(nu=2.5)``)."""
     A = X1 / lengthscale
     B = X2 / lengthscale
-    r2 = (A * A).sum(-1, keepdim=True) - 2.0 * A @ B.mT + (B * B).sum(-1).unsqueeze(-2)
-    r = r2.clamp_min(1e-30).sqrt()
-    s5r = math.sqrt(5.0) * r
-    return outputscale * (1.0 + s5r + (5.0 / 3.0) * r2.clamp_min(0.0)) * torch.exp(-s5r)
+    if torch.is_grad_enabled() and any(t.requires_grad for t in (A, B, outputscale)):
+        return _Matern52.apply(A, B, outputscale)
+    full, _, e = _matern52_parts(_sq_dist(A, B))
+    return outputscale * full * e
 
 
 def _rbf(X1: Tensor, X2: Tensor, lengthscale: Tensor, outputscale: Tensor) -> Tensor:
     """Scaled ARD squared-exponential kernel matrix ``n1 x n2``."""
-    A = X1 / lengthscale
-    B = X2 / lengthscale
-    r2 = (A * A).sum(-1, keepdim=True) - 2.0 * A @ B.mT + (B * B).sum(-1).unsqueeze(-2)
+    r2 = _sq_dist(X1 / lengthscale, X2 / lengthscale)
     return outputscale * torch.exp(-0.5 * r2.clamp_min(0.0))
 
 
 def _kernel_fn(gp: _LatentGP) -> Any:
     return _matern52 if isinstance(gp.covar_module.base_kernel, MaternKernel) else _rbf
+
+
+def _whitened_terms(L: Tensor, m: Tensor, Lq: Tensor) -> tuple[Tensor, Tensor]:
+    """The whitened posterior ``q(v) = N(m, Lq Lq^T)`` as ``K_ZZ = L L^T``-space factors.
+
+    ``alpha = L^-T m`` and the symmetric ``C = L^-T (Lq Lq^T - I) L^-1``, so that at inputs
+    with cross-covariances ``k = K(Z, x)`` the latent mean is ``c + k^T alpha`` and the
+    variance ``k(x, x) + k^T C k``: one ``M x M`` matrix for every input, where the
+    whitened form solves ``L^-1 k`` for each.
+    """
+    eye = torch.eye(L.shape[-1], dtype=L.dtype)
+    Linv = torch.linalg.solve_triangular(L, eye, upper=False)
+    C = Linv.mT @ (Lq @ Lq.mT - eye) @ Linv
+    return Linv.mT @ m, 0.5 * (C + C.mT)
+
+
+class _QuadDiag(torch.autograd.Function):
+    """``diag(K^T C K)`` for a symmetric ``C`` (``M x M``) and ``K`` (``M x n``).
+
+    The backward reuses the forward's ``C K``: ``dK = 2 (C K) diag(g)`` and
+    ``dC = K diag(g) K^T``, one ``M x M x n`` product where autograd would take two.
+    """
+
+    @staticmethod
+    def forward(ctx: Any, K: Tensor, C: Tensor) -> Tensor:
+        P = C @ K
+        ctx.save_for_backward(K, P)
+        return (K * P).sum(0)
+
+    @staticmethod
+    def backward(ctx: Any, g: Tensor) -> tuple[Tensor | None, Tensor | None]:
+        K, P = ctx.saved_tensors
+        gK = 2.0 * P * g if ctx.needs_input_grad[0] else None
+        gC = (K * g) @ K.mT if ctx.needs_input_grad[1] else None
+        return gK, gC
 
 
 def _negative_elbo(*args: Any) -> Tensor:
@@ -925,17 +1009,16 @@ def _elbo(
     eye = torch.eye(M, dtype=Z.dtype)
     Kzz = kern(Z, Z, ls, os_) + strategy.jitter_val * eye
     L = torch.linalg.cholesky(Kzz)
-    Kzx = kern(Z, X, ls, os_)
-    A = torch.linalg.solve_triangular(L, Kzx, upper=False)  # M x n
+    Kzx = kern(Z, X, ls, os_)  # M x n
     dist = strategy._variational_distribution
     m = dist.variational_mean
     Lq = dist.chol_variational_covar.tril()
     c = gp.mean_module.constant
-    mean = c + A.mT @ m
+    alpha, C = _whitened_terms(L, m, Lq)
+    mean = c + Kzx.mT @ alpha
     if offset is not None:
         mean = mean + offset
-    SA = Lq.mT @ A
-    var = (os_ - (A * A).sum(0) + (SA * SA).sum(0)).clamp_min(1e-10)
+    var = (os_ + _QuadDiag.apply(Kzx, C)).clamp_min(1e-10)
     sign = 2.0 * y - 1.0
     f = mean.unsqueeze(-1) + math.sqrt(2.0) * var.sqrt().unsqueeze(-1) * _GH_X
     per_throw = torch.special.log_ndtr(sign.unsqueeze(-1) * f) @ _GH_W
@@ -960,16 +1043,14 @@ def _predictive_cache(gp: _LatentGP) -> dict[str, Any]:
     dist = strategy._variational_distribution
     m = dist.variational_mean.detach()
     Lq = dist.chol_variational_covar.detach().tril()
-    alpha = torch.linalg.solve_triangular(L.mT, m.unsqueeze(-1), upper=True).squeeze(-1)
-    Linv = torch.linalg.solve_triangular(L, eye, upper=False)
-    B = Linv.mT @ (Lq @ Lq.mT - eye) @ Linv
+    alpha, B = _whitened_terms(L, m, Lq)
     return {
         "Z": Z.detach().clone(),
         "lengthscale": ls,
         "outputscale": os_,
         "constant": gp.mean_module.constant.detach().clone(),
         "alpha": alpha,
-        "B": 0.5 * (B + B.mT),
+        "B": B,
         "L": L,
         "m": m.clone(),
         "Lq": Lq.clone(),

@@ -345,6 +345,43 @@ def test_elbo_is_gpytorchs_variational_elbo(fitted):
         )
 
 
+def test_the_kernels_written_out_gradient_is_its_derivative():
+    from bothrow.models.gp import _matern52
+
+    gen = torch.Generator().manual_seed(3)
+    X1 = torch.rand(5, 3, generator=gen, dtype=torch.float64)
+    X2 = torch.cat([X1[:2], torch.rand(4, 3, generator=gen, dtype=torch.float64)])  # 2 repeats
+    ls = (0.2 + torch.rand(3, generator=gen, dtype=torch.float64)).requires_grad_()
+    os_ = torch.tensor(1.7, dtype=torch.float64, requires_grad=True)
+    inputs = (X1.clone().requires_grad_(), X2.clone().requires_grad_(), ls, os_)
+    assert torch.autograd.gradcheck(_matern52, inputs)
+    # A batch of inputs against one set of points (how predictions call it).
+    Xb = torch.rand(2, 4, 3, generator=gen, dtype=torch.float64, requires_grad=True)
+    assert torch.autograd.gradcheck(lambda a, scale: _matern52(a, X2, scale, os_), (Xb, ls))
+    # Without gradients it is the same matrix, as one formula.
+    with torch.no_grad():
+        plain = _matern52(X1, X2, ls, os_)
+    torch.testing.assert_close(_matern52(X1, X2, ls, os_), plain, atol=0, rtol=0)
+    assert torch.allclose(plain[[0, 1], [0, 1]], os_.detach())
+
+
+def test_the_variance_quadratic_form_and_its_gradient():
+    from bothrow.models.gp import _QuadDiag
+
+    gen = torch.Generator().manual_seed(4)
+    K = torch.randn(6, 9, generator=gen, dtype=torch.float64, requires_grad=True)
+    R = torch.randn(6, 6, generator=gen, dtype=torch.float64, requires_grad=True)
+
+    def quad(K: torch.Tensor, R: torch.Tensor) -> torch.Tensor:
+        return _QuadDiag.apply(K, R + R.mT)  # the form needs a symmetric matrix
+
+    C = (R + R.mT).detach()
+    torch.testing.assert_close(
+        quad(K, R), torch.einsum("mi,mk,ki->i", K.detach(), C, K.detach()), atol=1e-12, rtol=0
+    )
+    assert torch.autograd.gradcheck(quad, (K, R))
+
+
 def test_priors_live_in_one_place_and_are_the_modules_priors():
     from bothrow.models.gp import CLASSIFIER_PRIORS, _LatentGP
 

@@ -720,12 +720,24 @@ def _adapt(
     return time.perf_counter() - t0
 
 
+def _transfers(model: Any) -> bool:
+    """Whether ``model``'s restart after a change takes its posterior (``transfer``).
+
+    A model without :meth:`restarted` cannot restart at all, and one that declares
+    ``restart_transfers = False`` (the physics-informed model: its account of the old cell
+    does not carry over) restarts the same way for ``window`` and ``transfer``; for
+    either, a base model fitted on the throws before the change would go unused.
+    """
+    return hasattr(model, "restarted") and bool(getattr(model, "restart_transfers", True))
+
+
 def resume_adaptation(controller: Controller, store: Store, run_id: int, offset: int = 0) -> bool:
     """Put a resumed run's controller back in the state its last adaptation left it in.
 
     A resumed controller is fed every stored throw of the run (:meth:`Store.warm_start`); if
     the loop had adapted to a detected change, the training window starts again at the
-    change, and a ``transfer`` adaptation's base model is refitted on the throws before it.
+    change, and a ``transfer`` adaptation's base model is refitted on the throws before it
+    (for a model whose restart takes that base's posterior).
 
     Args:
         controller: The controller, fed the run's throws (after ``offset`` known outcomes
@@ -745,7 +757,7 @@ def resume_adaptation(controller: Controller, store: Store, run_id: int, offset:
         1 for r in store.iter_throws(run_id) if r.seq < last["change_seq"] and r.outcome != -1
     )
     start = min(start, int(controller.n_observations))
-    if last["adaptation"] == "transfer" and start > 0:
+    if last["adaptation"] == "transfer" and start > 0 and _transfers(controller.model):
         X, y = controller.training_data(start)
         seed = int(controller.rng.integers(2**31))
         controller.install(controller.fit_model(X, y, seed, start))

@@ -437,6 +437,9 @@ class GPClassifier(ApproximateGPyTorchModel, SuccessModel):
             "batch_size": self.batch_size,
         }
 
+    #: :meth:`restarted` with ``transfer`` takes this model's posterior as the prior mean.
+    restart_transfers = True
+
     def restarted(self, transfer: bool = False) -> GPClassifier:
         """An unfitted classifier with this one's hyper-parameters and none of its posterior.
 

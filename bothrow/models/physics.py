@@ -628,6 +628,10 @@ class PhysicsGP(GPClassifier):
         assert isinstance(new, PhysicsGP)
         return new
 
+    #: :meth:`restarted` is the same for ``transfer`` and ``window``: the old cell's account
+    #: does not carry over, so a resume need not refit it on the throws before a change.
+    restart_transfers = False
+
     def restarted(self, transfer: bool = False) -> GPClassifier:
         """The model a detected change of the cell starts from: the cell's account afresh.
 

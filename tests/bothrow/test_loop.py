@@ -8,8 +8,15 @@ import torch
 
 from bothrow import Controller
 from bothrow.errors import FitWarning, InvalidInput
-from bothrow.loop import Paced, Refitter, allowed_lag, interrupt_after_throw, run
-from bothrow.store import Store
+from bothrow.loop import (
+    Paced,
+    Refitter,
+    allowed_lag,
+    interrupt_after_throw,
+    resume_adaptation,
+    run,
+)
+from bothrow.store import Store, ThrowRecord
 from bothrow.table import build_table, tabulated_acquisitions
 from bothrow.types import Outcome
 from sims.projectile import ProjectileCell
@@ -553,3 +560,31 @@ def test_decisions_behind_a_held_refit_fold_in_the_outcomes_they_lack(store, cat
     assert all(ctrl.space.action.contains(np.array(r.action)) for r in recs)
     if catch_up is None:
         assert "caught up" in stats.line()
+
+
+@pytest.mark.parametrize(
+    ("preset", "options", "base_fits"),
+    [("gp", {}, 1), ("gp-phys", {"particles": 64, "policy": "greedy"}, 0)],
+)
+def test_resuming_a_transfer_refits_the_base_only_for_a_model_whose_restart_uses_it(
+    tmp_path, preset, options, base_fits
+):
+    cell = ProjectileCell(seed=2)
+    ctrl = Controller.preset(preset, seed=0, refit_every=0, **options)
+    rng = np.random.default_rng(3)
+    with Store(tmp_path / "r.db", space=ctrl.space) as st:
+        run_id = st.start_run({"preset": preset})
+        for seq in range(1, 13):
+            s = float(cell.space.context.sample(rng)[0])
+            a = tuple(float(v) for v in cell.space.action.sample(rng))
+            r = cell.throw(s, a)
+            st.record(ThrowRecord(run_id, seq, 100.0 + seq, 100.5 + seq, (s,), a, r.code))
+            ctrl.observe(s, a, r)
+        st.record_detection(run_id, 12, 7, "transfer", {"statistic": 9.5})
+        fits = []
+        fit_model = ctrl.fit_model
+        ctrl.fit_model = lambda X, y, seed, n=None: fits.append(n) or fit_model(X, y, seed, n)
+        assert resume_adaptation(ctrl, st, run_id)
+    assert fits == [6] * base_fits  # on the 6 throws before the change, or not at all
+    ctrl.refit()
+    assert ctrl.model.train_inputs[0].shape[0] == 6  # either way, trained from the change on

@@ -481,13 +481,15 @@ def table_markdown(summary: dict, after: int) -> str:
         lines.append("")
         lines.append(
             f"| scenario | variant | misses to ESR 90% / restart's (target <= 0.5) | "
-            f"misses in {after} / no adaptation's (target <= 0.25) |"
+            f"misses in {after} / no adaptation's (target <= 0.25) | "
+            f"the unchanged cell's misses in {after} / no adaptation's (the floor) |"
         )
-        lines.append("|---|---|---|---|")
+        lines.append("|---|---|---|---|---|")
         for t in targets:
+            floor = "-" if t["floor_vs_none"] is None else f"{t['floor_vs_none']:.2f}"
             lines.append(
                 f"| {t['scenario']} | {t['variant']} | {t['to_90_vs_restart']:.2f} | "
-                f"{t['after_vs_none']:.2f} |"
+                f"{t['after_vs_none']:.2f} | {floor} |"
             )
     return "\n".join(lines) + "\n"
 
@@ -497,19 +499,27 @@ def target_ratios(summary: dict) -> list[dict[str, Any]]:
 
     ``to_90_vs_restart``: misses until the greedy ESR is back at 90%, over restarting from
     scratch's; ``after_vs_none``: misses over the throws after the change, over not adapting's.
+    ``floor_vs_none`` (None without a ``stationary`` row): the unchanged cell's misses over the
+    same number of throws, over not adapting's: the ratio an adaptation would reach if the
+    change cost it nothing, so ``after_vs_none`` cannot be read below it.
     """
     by = {(r["scenario"], r["variant"]): r for r in summary["rows"]}
+    stationary = by.get(("stationary", "none"))
     out = []
     for (scenario, variant), r in by.items():
         restart, none = by.get((scenario, "restart")), by.get((scenario, "none"))
         if variant in ("none", "restart") or restart is None or none is None:
             continue
+        floor = None
+        if stationary is not None and scenario != "stationary":
+            floor = stationary["misses_after"] / max(none["misses_after"], 1e-9)
         out.append(
             {
                 "scenario": scenario,
                 "variant": variant,
                 "to_90_vs_restart": r["misses_to_90"] / max(restart["misses_to_90"], 1e-9),
                 "after_vs_none": r["misses_after"] / max(none["misses_after"], 1e-9),
+                "floor_vs_none": floor,
             }
         )
     return out

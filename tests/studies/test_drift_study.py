@@ -30,6 +30,11 @@ def test_target_ratios_compare_each_adaptation_with_the_baselines_of_its_scenari
     (t,) = target_ratios(summary)
     assert (t["scenario"], t["variant"]) == ("step-delay", "transfer")
     assert t["to_90_vs_restart"] == 0.25 and t["after_vs_none"] == 0.5
+    assert t["floor_vs_none"] is None  # no unchanged cell to read the target against
+    # With a stationary continuation: its misses over the same throws against none's.
+    summary["rows"].append(row("stationary", "none", 0, 10))
+    (t,) = target_ratios(summary)
+    assert t["floor_vs_none"] == 0.25
 
 
 def test_the_study_runs_end_to_end_on_a_tiny_budget(tmp_path):
@@ -43,6 +48,7 @@ def test_the_study_runs_end_to_end_on_a_tiny_budget(tmp_path):
     table = (folder / "table.md").read_text()
     assert "| bucket | transfer | 1 |" in table and "| stationary | none | 1 |" in table
     assert "| stationary | restart" not in table
+    assert "(the floor) |" in table and "| bucket | transfer |" in table.split("(the floor)")[1]
     assert "| bucket | transfer-known | 1 |" in table
     assert "| bucket | transfer | " in table.split("target <= 0.25")[1]
     data = json.loads((folder / "runs.json").read_text())

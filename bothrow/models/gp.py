@@ -66,6 +66,7 @@ from gpytorch.priors import GammaPrior, NormalPrior
 from gpytorch.variational import CholeskyVariationalDistribution, VariationalStrategy
 from linear_operator import to_linear_operator
 from torch import Tensor
+from torch.autograd.function import once_differentiable
 
 from bothrow.errors import InvalidInput
 from bothrow.models.base import (
@@ -914,6 +915,7 @@ class _Matern52(torch.autograd.Function):
         return outputscale * full * e
 
     @staticmethod
+    @once_differentiable
     def backward(ctx: Any, g: Tensor) -> tuple[Tensor | None, ...]:
         A, B, outputscale, full, poly, e = ctx.saved_tensors
         G = g * poly * e * (-(5.0 / 6.0) * outputscale)  # d loss / d r^2
@@ -975,6 +977,7 @@ class _QuadDiag(torch.autograd.Function):
         return (K * P).sum(0)
 
     @staticmethod
+    @once_differentiable
     def backward(ctx: Any, g: Tensor) -> tuple[Tensor | None, Tensor | None]:
         K, P = ctx.saved_tensors
         gK = 2.0 * P * g if ctx.needs_input_grad[0] else None

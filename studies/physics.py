@@ -276,8 +276,17 @@ def _fmt(x: float, ci: Sequence[float] | None = None, digits: int = 0, missing: 
     return text
 
 
+def _at(s: dict[str, Any], throws: int) -> str:
+    end = int(s["n_train"][-1])
+    return "" if end == throws else f" (at {end})"
+
+
 def table(summary: dict[str, dict[str, Any]], throws: int) -> str:
-    """The study's Markdown table, one row per (world, preset)."""
+    """The study's Markdown table, one row per (world, preset).
+
+    The ``ESR@throws`` column is each row's last scoring its runs share; a row whose runs end
+    elsewhere (shorter runs among them) says where, ``(at N)``.
+    """
     rows = [
         "| world | preset | seeds | ceiling | throws to 90% | to 90% of ceiling | ESR@0 | ESR@5 "
         f"| ESR@10 | ESR@15 | ESR@30 | ESR@{throws} | of ceiling | misses /30 | misses /100 "
@@ -291,7 +300,8 @@ def table(summary: dict[str, dict[str, Any]], throws: int) -> str:
             f"| {_fmt(s['to_90'], s['to_90_ci'], missing='not reached')} "
             f"| {_fmt(s['to_90c'], s['to_90c_ci'], missing='not reached')} "
             + " ".join(f"| {_fmt(s[f'esr_{n}'], digits=3)}" for n in (0, 5, 10, 15, 30))
-            + f" | {_fmt(s['esr_end'], s['esr_end_ci'], 3)} | {s['of_ceiling']:.3f} "
+            + f" | {_fmt(s['esr_end'], s['esr_end_ci'], 3)}{_at(s, throws)} "
+            f"| {s['of_ceiling']:.3f} "
             f"| {_fmt(s.get('misses_30', np.nan), s.get('misses_30_ci'), 1)} "
             f"| {_fmt(s.get('misses_100', np.nan), s.get('misses_100_ci'), 1)} "
             f"| {s['decide_ms']:.0f} | {s['fit_ms']:.0f} |"
@@ -416,7 +426,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             if group:
                 summary[f"{world}/{preset}"] = summarise(group)
     write_json(folder / "summary.json", summary)
-    throws = max(len(r["outcomes"]) for r in runs)
+    throws = max(int(s["n_train"][-1]) for s in summary.values())
     text = table(summary, throws)
     (folder / "table.md").write_text(text)
     paths = plot(summary, folder)

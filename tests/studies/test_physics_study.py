@@ -97,3 +97,20 @@ def test_runs_scored_on_different_schedules_are_summarised_at_their_shared_point
     out = summarise([c, d])
     assert out["esr_0"] == pytest.approx(0.2) and out["esr_10"] == pytest.approx(0.8)
     assert np.isnan(out["esr_5"])
+
+
+def test_the_tables_last_column_says_where_a_row_ends_if_not_at_the_header():
+    from studies.physics import summarise, table
+
+    long = summarise([_run([0, 10, 20, 40], [0.1, 0.5, 0.9, 0.95], s) for s in (0, 1)])
+    # Runs of 40 throws and of 30: their last shared scoring is at 20.
+    mixed = summarise(
+        [
+            _run([0, 10, 20, 40], [0.1, 0.5, 0.9, 0.95], 0),
+            _run([0, 10, 20, 30], [0.2, 0.4, 0.8, 0.9], 1),
+        ]
+    )
+    rows = table({"prior/a": long, "prior/b": mixed}, 40).splitlines()
+    assert "| ESR@40 |" in rows[0]
+    assert "0.950" in rows[2] and "(at" not in rows[2]
+    assert "0.850 [" in rows[3] and "(at 20) |" in rows[3]

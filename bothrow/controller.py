@@ -298,7 +298,9 @@ class Controller:
         * ``"window"``: from the current model's hyper-parameters (lengthscales, output scale,
           mean), with no memory of its posterior;
         * ``"transfer"``: the same, with the current model's posterior mean as the prior mean,
-          so that the new model learns how the changed cell differs from the old one;
+          so that the new model learns how the changed cell differs from the old one (a model
+          with ``restart_history`` above 0, the physics-informed one, is handed that many of
+          the last outcomes before ``start`` instead, and keeps a tempered account of them);
         * ``"none"``: nothing changes.
 
         A model that cannot start afresh (:meth:`~bothrow.models.gp.GPClassifier.restarted`
@@ -315,14 +317,34 @@ class Controller:
             raise InvalidInput(f"adaptation start={start!r} is outside [0, {self.n_observations}]")
         if mode == "none":
             return
-        self._start = int(start)
         restarted = getattr(self.model, "restarted", None)
+        # A model that keeps an account of the old cell's throws (``restart_history`` of them,
+        # the physics-informed model's power prior) is handed them with ``transfer``.
+        keep = int(getattr(self.model, "restart_history", 0) or 0)
+        history = self._history(int(start), keep) if mode == "transfer" and keep > 0 else None
+        self._start = int(start)
         if restarted is None:
             return
         try:
-            self._next_model = restarted(transfer=mode == "transfer")
+            if history is not None:
+                self._next_model = restarted(transfer=True, history=history)
+            else:
+                self._next_model = restarted(transfer=mode == "transfer")
         except NotImplementedError:
             self._next_model = None
+
+    def _history(self, start: int, n: int) -> tuple[Tensor, Tensor, Tensor]:
+        """The last ``n`` known outcomes of the training window before index ``start``.
+
+        ``(X, y, side)``: unit-cube throws, labels and miss sides.
+        """
+        lo, hi = self._window(start)
+        lo = max(lo, hi - n)
+        d = self.space.dim
+        X = np.asarray(self._X[lo:hi], dtype=np.float64).reshape(-1, d)
+        y = np.asarray(self._y[lo:hi], dtype=np.float64)
+        side = np.asarray(self._side[lo:hi], dtype=np.float64)
+        return torch.as_tensor(X), torch.as_tensor(y), torch.as_tensor(side)
 
     @single_threaded
     def fit_model(self, X: Tensor, y: Tensor, seed: int, n: int | None = None) -> SuccessModel:

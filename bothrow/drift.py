@@ -53,6 +53,7 @@ Example:
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -73,8 +74,10 @@ __all__ = [
     "false_alarm_rate",
 ]
 
-#: Odds ratio of the alternative: a change that makes success four times less likely in odds.
-DEFAULT_ODDS_RATIO = 0.25
+#: Odds ratios of the alternatives, a bank of two tests: a change that makes success four times
+#: less likely in odds (a few more misses in a hundred), and one that makes it twenty times less
+#: likely (the throws the model was sure of now miss about half the time).
+DEFAULT_ODDS_RATIO = (0.25, 0.05)
 #: Alarm threshold ``h`` on the CUSUM statistic (log-likelihood ratio units).
 DEFAULT_THRESHOLD = 9.0
 #: Predictions are clipped to ``[clip, 1 - clip]`` before the test.
@@ -134,9 +137,16 @@ def _check(name: str, value: float, low: float, high: float) -> float:
 class BernoulliCusum:
     """Page's CUSUM on outcomes against the model's predicted success probabilities.
 
+    With several alternatives (``odds_ratio`` a sequence) it is a bank of CUSUMs, one per
+    alternative, run side by side on the same outcomes; the first to cross the threshold raises
+    the alarm, and all restart from 0. A mild alternative (1/4) gathers the evidence of a change
+    that costs a few stones in a hundred; a sharp one (1/20) alarms after three or four misses the
+    model was sure of, where the mild one needs about eight. The false-alarm bound of the bank is
+    the sum of its tests' (:func:`false_alarm_bound`).
+
     Args:
-        odds_ratio: Odds ratio of the alternative, in (0, 1).
-        threshold: Alarm threshold ``h`` (> 0).
+        odds_ratio: Odds ratio of the alternative, in (0, 1), or a sequence of them (a bank).
+        threshold: Alarm threshold ``h`` (> 0) of each test.
         clip: Predictions are clipped to ``[clip, 1 - clip]``, in (0, 0.5).
         warmup: Throws a model must have been fitted on (counted from the last reset) before
             its predictions are tested.
@@ -144,12 +154,16 @@ class BernoulliCusum:
 
     def __init__(
         self,
-        odds_ratio: float = DEFAULT_ODDS_RATIO,
+        odds_ratio: float | Sequence[float] = DEFAULT_ODDS_RATIO,
         threshold: float = DEFAULT_THRESHOLD,
         clip: float = DEFAULT_CLIP,
         warmup: int = DEFAULT_WARMUP,
     ) -> None:
-        self.odds_ratio = _check("odds_ratio", odds_ratio, 0.0, 1.0)
+        ratios = _odds_ratios(odds_ratio)
+        #: The alternatives' odds ratios, one per test of the bank.
+        self.odds_ratios = ratios
+        #: The odds ratio as given: a number, or the bank's tuple.
+        self.odds_ratio: float | tuple[float, ...] = ratios if _is_bank(odds_ratio) else ratios[0]
         self.threshold = _check("threshold", threshold, 0.0, math.inf)
         self.clip = _check("clip", clip, 0.0, 0.5)
         if isinstance(warmup, bool) or int(warmup) != warmup or int(warmup) < 0:
@@ -159,22 +173,33 @@ class BernoulliCusum:
 
     def reset(self) -> None:
         """Forget the evidence (after an adaptation, or to start afresh)."""
-        self.statistic = 0.0
-        self._since: int | None = None
-        self._throws = 0
-        self._misses = 0
-        self._expected = 0.0
+        m = len(self.odds_ratios)
+        #: Each test's statistic.
+        self.statistics = [0.0] * m
+        self._since: list[int | None] = [None] * m
+        self._throws = [0] * m
+        self._misses = [0] * m
+        self._expected = [0.0] * m
 
-    def llr(self, p: float, outcome: int) -> float:
-        """Log-likelihood ratio of one outcome (1 success, 0 miss) at prediction ``p``."""
+    @property
+    def statistic(self) -> float:
+        """The largest of the tests' statistics (0 when none holds evidence)."""
+        return max(self.statistics)
+
+    def llr(self, p: float, outcome: int, odds_ratio: float | None = None) -> float:
+        """Log-likelihood ratio of one outcome (1 success, 0 miss) at prediction ``p``.
+
+        Against ``odds_ratio`` (the first test's alternative by default).
+        """
+        theta = self.odds_ratios[0] if odds_ratio is None else float(odds_ratio)
         p = min(max(float(p), self.clip), 1.0 - self.clip)
-        p1 = self.odds_ratio * p / (1.0 - p + self.odds_ratio * p)
+        p1 = theta * p / (1.0 - p + theta * p)
         return math.log(p1 / p) if outcome else math.log((1.0 - p1) / (1.0 - p))
 
     def update(self, seq: int, p: float | None, outcome: int, model_n: int = 0) -> Detection | None:
         """Add one throw's outcome; returns the detection when this throw raises the alarm.
 
-        After an alarm the statistic restarts from 0.
+        After an alarm every test restarts from 0.
 
         Args:
             seq: The throw's sequence number.
@@ -188,30 +213,50 @@ class BernoulliCusum:
             return None
         if outcome not in (0, 1):
             raise InvalidInput(f"outcome={outcome!r} must be 1 (success) or 0 (miss)")
-        s = self.statistic + self.llr(p, outcome)
-        if s <= 0.0:
-            self.reset()
+        expected = 1.0 - min(max(float(p), self.clip), 1.0 - self.clip)
+        for i, theta in enumerate(self.odds_ratios):
+            s = self.statistics[i] + self.llr(p, outcome, theta)
+            if s <= 0.0:
+                self.statistics[i], self._since[i] = 0.0, None
+                self._throws[i], self._misses[i], self._expected[i] = 0, 0, 0.0
+                continue
+            if self._since[i] is None:
+                self._since[i] = int(seq)
+            self.statistics[i] = s
+            self._throws[i] += 1
+            self._misses[i] += int(outcome == 0)
+            self._expected[i] += expected
+        # The test furthest over the threshold raises the alarm.
+        i = max(range(len(self.odds_ratios)), key=lambda j: self.statistics[j])
+        if self.statistics[i] <= self.threshold:
             return None
-        if self._since is None:
-            self._since = int(seq)
-        self.statistic = s
-        self._throws += 1
-        self._misses += int(outcome == 0)
-        self._expected += 1.0 - min(max(float(p), self.clip), 1.0 - self.clip)
-        if s <= self.threshold:
-            return None
+        since = self._since[i]
+        assert since is not None
         detection = Detection(
             seq=int(seq),
-            change_seq=int(self._since),
-            statistic=float(s),
+            change_seq=int(since),
+            statistic=float(self.statistics[i]),
             threshold=self.threshold,
-            throws=self._throws,
-            misses=self._misses,
-            expected_misses=float(self._expected),
-            odds_ratio=self.odds_ratio,
+            throws=self._throws[i],
+            misses=self._misses[i],
+            expected_misses=float(self._expected[i]),
+            odds_ratio=self.odds_ratios[i],
         )
         self.reset()
         return detection
+
+
+def _is_bank(odds_ratio: Any) -> bool:
+    return isinstance(odds_ratio, Sequence) and not isinstance(odds_ratio, str)
+
+
+def _odds_ratios(odds_ratio: float | Sequence[float]) -> tuple[float, ...]:
+    """The alternatives of a test or bank, each checked to lie in (0, 1)."""
+    if isinstance(odds_ratio, Sequence) and not isinstance(odds_ratio, str):
+        if len(odds_ratio) == 0:
+            raise InvalidInput("odds_ratio=() names no alternative")
+        return tuple(_check("odds_ratio", r, 0.0, 1.0) for r in odds_ratio)
+    return (_check("odds_ratio", odds_ratio, 0.0, 1.0),)
 
 
 def false_alarm_rate(
@@ -243,7 +288,7 @@ def false_alarm_rate(
 
 def false_alarm_bound(
     p: np.ndarray,
-    odds_ratio: float = DEFAULT_ODDS_RATIO,
+    odds_ratio: float | Sequence[float] = DEFAULT_ODDS_RATIO,
     threshold: float = DEFAULT_THRESHOLD,
     clip: float = DEFAULT_CLIP,
 ) -> float:
@@ -254,12 +299,14 @@ def false_alarm_bound(
     (outcomes drawn from predictions in ``[clip, 1 - clip]``; a sharper prediction, clipped,
     only makes it a supermartingale), so by Ville's inequality it reaches ``threshold`` with
     probability at most :math:`e^{\ell_0 - h}`. Summed over the throws:
-    :math:`e^{-h} \sum_k (1 - p_k) e^{\ell_0(p_k)}`, at most ``len(p) * exp(-threshold)``.
+    :math:`e^{-h} \sum_k (1 - p_k) e^{\ell_0(p_k)}`, at most ``len(p) * exp(-threshold)``. A
+    bank alarms when any of its tests does, so its bound is the sum of theirs (at most
+    ``m * len(p) * exp(-threshold)`` for ``m`` tests).
 
     Args:
         p: Predicted success probabilities of the throws, shape ``n`` (None or NaN entries are
             throws without a prediction, never tested).
-        odds_ratio: The test's alternative (see :class:`BernoulliCusum`).
+        odds_ratio: The test's alternative, or the bank's (see :class:`BernoulliCusum`).
         threshold: The test's threshold ``h``.
         clip: The test's clipping of the predictions.
 
@@ -270,6 +317,9 @@ def false_alarm_bound(
     q = np.asarray([np.nan if v is None else v for v in np.ravel(p)], dtype=np.float64)
     q = q[np.isfinite(q)]
     c = np.clip(q, test.clip, 1.0 - test.clip)
-    p1 = test.odds_ratio * c / (1.0 - c + test.odds_ratio * c)
-    # (1 - p) times the start of an excursion, e^{l0} = (1 - p1) / (1 - p_clipped).
-    return float(np.sum((1.0 - q) * (1.0 - p1) / (1.0 - c)) * math.exp(-test.threshold))
+    total = 0.0
+    for theta in test.odds_ratios:
+        p1 = theta * c / (1.0 - c + theta * c)
+        # (1 - p) times the start of an excursion, e^{l0} = (1 - p1) / (1 - p_clipped).
+        total += float(np.sum((1.0 - q) * (1.0 - p1) / (1.0 - c)))
+    return total * math.exp(-test.threshold)

@@ -724,9 +724,9 @@ def _transfers(model: Any) -> bool:
     """Whether ``model``'s restart after a change takes its posterior (``transfer``).
 
     A model without :meth:`restarted` cannot restart at all, and one that declares
-    ``restart_transfers = False`` (the physics-informed model: its account of the old cell
-    does not carry over) restarts the same way for ``window`` and ``transfer``; for
-    either, a base model fitted on the throws before the change would go unused.
+    ``restart_transfers = False`` takes no posterior from the model before the change (the
+    physics-informed model's ``transfer`` keeps the old throws themselves, which the
+    controller holds), so a base model fitted on those throws would go unused.
     """
     return hasattr(model, "restarted") and bool(getattr(model, "restart_transfers", True))
 

@@ -300,7 +300,7 @@ _MLP_OPTIONS = ("hidden", "learning_rate", "alpha", "max_epochs", "tol", "n_iter
 register_part(MODELS, "mlp", Part(_mlp, (*_MLP_OPTIONS, "batch_size"), "the paper's MLP"))
 register_part(MODELS, "gp", Part(_gp, _GP_OPTIONS, "variational GP classifier (probit)"))
 _PHYSICS_OPTIONS: tuple[str, ...] = ("cell", "description", "particles", "predict_particles")
-_PHYSICS_OPTIONS += ("residual", "residual_scale", "doubt")
+_PHYSICS_OPTIONS += ("residual", "residual_scale", "doubt", "memory", "memory_throws")
 register_part(
     MODELS,
     "physics",
@@ -495,8 +495,9 @@ register_preset(
         "greedy_rate, draws and side_info for ids; greedy=mean|lcb). Options: cell (a cell "
         "description file, TOML or JSON; the paper's cell by default), particles, "
         "predict_particles, "
-        "residual, residual_scale, doubt (0: trust the cell file's ranges as stated), and the "
-        "residual GP's options.",
+        "residual, residual_scale, doubt (0: trust the cell file's ranges as stated), memory "
+        "and memory_throws (what a detected change's transfer keeps of the old throws: each "
+        "at weight memory, the latest memory_throws), and the residual GP's options.",
         model="physics",
         policy="ids",
         search=_PHYSICS_SEARCH,

@@ -86,7 +86,8 @@ class DriftStudyConfig:
         out: Folder that receives the study's results.
         figures: Also copy the figures and the table to this folder.
         from_runs: Instead of running, summarise the results of the seeds stored in this folder.
-        detectors: Also compare change tests ODDS:THRESHOLD (e.g. 0.5:9) on the runs' streams.
+        detectors: Also compare change tests ODDS:THRESHOLD (e.g. 0.5:9; a bank: 0.25,0.05:9)
+            on the runs' streams.
     """
 
     scenarios: tuple[str, ...] = SCENARIOS
@@ -108,15 +109,22 @@ class DriftStudyConfig:
     detectors: tuple[str, ...] = ()
 
 
-def parse_detector(text: str) -> tuple[float, float]:
-    """``ODDS:THRESHOLD`` (``0.25:9``) as numbers, or SystemExit naming the bad value."""
+def parse_detector(text: str) -> tuple[float | tuple[float, ...], float]:
+    """``ODDS:THRESHOLD`` (``0.25:9``), or a bank ``ODDS,ODDS:THRESHOLD`` (``0.25,0.05:9``).
+
+    Returns the odds ratio (a tuple for a bank) and the threshold, or SystemExit naming the
+    bad value.
+    """
     odds, sep, h = str(text).partition(":")
     try:
         if not sep:
             raise ValueError(text)
-        return float(odds), float(h)
+        ratios = tuple(float(o) for o in odds.split(","))
+        return (ratios[0] if len(ratios) == 1 else ratios), float(h)
     except ValueError:
-        raise SystemExit(f"detector {text!r} is not ODDS:THRESHOLD (e.g. 0.25:9)") from None
+        raise SystemExit(
+            f"detector {text!r} is not ODDS:THRESHOLD or ODDS,ODDS:THRESHOLD (e.g. 0.25,0.05:9)"
+        ) from None
 
 
 def _loop(cell: Any, ctrl: Any, throws: int, adapt: str | None, progress: Any) -> Any:
@@ -372,17 +380,18 @@ def first_alarm(run: dict[str, Any], **cusum: Any) -> int | None:
 def detector_table(
     stationary: list[dict],
     runs: list[dict],
-    settings: Sequence[tuple[float, float]],
+    settings: Sequence[tuple[float | tuple[float, ...], float]],
     throws: int,
     warmup: int,
 ) -> list[dict[str, Any]]:
     """Change tests compared on the study's own streams: false alarms against detection delay.
 
-    For each ``(odds_ratio, threshold)``: the alarms on the stationary streams' actual outcomes
-    (each seed's stationary phase after its first ``warmup`` throws, and the ``stationary``
-    continuations), the alarms on outcomes redrawn from those streams' predictions
-    (:func:`bothrow.drift.false_alarm_rate`, to at least ``throws`` throws), and the first
-    alarm on each changing scenario's ``none`` continuations.
+    For each ``(odds_ratio, threshold)`` (a tuple of odds ratios: a bank): the alarms on the
+    stationary streams' actual outcomes (each seed's stationary phase after its first
+    ``warmup`` throws, and the ``stationary`` continuations), the alarms on outcomes redrawn
+    from those streams' predictions (:func:`bothrow.drift.false_alarm_rate`, to at least
+    ``throws`` throws), and the first alarm on each changing scenario's ``none``
+    continuations.
     """
     streams = stationary_streams(stationary, runs, warmup)
     changed = [r for r in runs if r["scenario"] != "stationary" and r["variant"] == "none"]
@@ -435,8 +444,10 @@ def detector_markdown(rows: list[dict[str, Any]]) -> str:
             ", ".join("-" if d is None else str(d) for d in r["first_alarm"].get(s, []))
             for s in scenarios
         ]
+        odds = r["odds_ratio"]
+        odds = ", ".join(f"{o:g}" for o in odds) if isinstance(odds, (list, tuple)) else f"{odds:g}"
         lines.append(
-            f"| {r['odds_ratio']:g} | {r['threshold']:g} | "
+            f"| {odds} | {r['threshold']:g} | "
             f"{r['stationary_alarms']} in {r['stationary_throws']} | "
             f"{r['replayed_alarms']} in {r['replayed_throws']} | {r['bound_per_10000']:.2f} | "
             + " | ".join(cells)

@@ -76,6 +76,16 @@ def residual_priors(scale: float) -> GPPriors:
 RESIDUAL_SCALE = 4.0
 RESIDUAL_PRIORS = residual_priors(RESIDUAL_SCALE)
 
+#: Weight of each old throw in the account a detected change restarts from (a power prior,
+#: :meth:`PhysicsGP.restarted` with ``transfer``). 0 by measurement: at 0.1 (the old cell's 200
+#: latest throws counting as 20 of the new one's) the drift study's physics-informed runs made
+#: 84 misses over four changes against 77 restarting from the priors, the conflict between the
+#: old throws and the changed cell's costing more after a step in the release delay than what
+#: it kept saved after a moved bucket (docs/studies/drift.md).
+MEMORY = 0.0
+#: The most recent old throws that account keeps.
+MEMORY_THROWS = 200
+
 _PROB_FLOOR = 1e-9
 #: Below this chance of a miss, its side is a coin flip (the share of short misses is 0.5).
 _TINY_MISS = 1e-12
@@ -118,6 +128,13 @@ class LandingPosterior:
         doubted: Take the doubted priors (each range widened by its width on each side,
             :meth:`~bothrow.physics.CellDescription.theta_from_unit`) instead of the stated ones.
     """
+
+    #: The old cell's outcomes ``(X, y, side)`` a restarted account keeps (:meth:`tempered`).
+    _base: tuple[Tensor, Tensor, Tensor] | None = None
+    #: Their untempered log likelihood under each particle, ``N``.
+    _base_loglik: Tensor | None = None
+    #: The weight of each of them in the posterior (0: none kept).
+    base_weight = 0.0
 
     def __init__(
         self,
@@ -337,11 +354,18 @@ class LandingPosterior:
         new._set_prediction(_systematic(np.exp(new.logw.numpy()), new.n_predict, rng))
         return new
 
+    def _scores(self, U: Tensor) -> tuple[Tensor, Tensor]:
+        """Log likelihood of particles ``U`` on the data and (untempered) on the kept old throws."""
+        zeros = torch.zeros(U.shape[0], dtype=torch.float64)
+        data = zeros if self._data is None else self.loglik_of(U, *self._data)
+        base = zeros if self._base is None else self.loglik_of(U, *self._base)
+        return data, base
+
     def _resample_move(self, rng: np.random.Generator, info: dict[str, Any]) -> None:
-        assert self._data is not None
-        X, y, side = self._data
         idx = torch.as_tensor(_systematic(np.exp(self.logw.numpy()), self.n_particles, rng))
         U, loglik = self.U[idx], self.loglik[idx]
+        base = torch.zeros_like(loglik) if self._base_loglik is None else self._base_loglik[idx]
+        lam = self.base_weight
         n, dim = U.shape
         # Scaled particle covariance (Roberts & Rosenthal's 2.38 / sqrt(d)), regularised.
         cov = torch.cov(U.mT) + 1e-8 * torch.eye(dim, dtype=U.dtype)
@@ -355,20 +379,88 @@ class LandingPosterior:
             if self.doubted:
                 inside = inside & self.feasible(prop.clamp(0.0, 1.0))
             ll_prop = torch.full_like(loglik, -math.inf)
+            base_prop = torch.full_like(loglik, -math.inf)
             if bool(inside.any()):
-                ll_prop[inside] = self.loglik_of(prop[inside], X, y, side)
+                ll_prop[inside], base_prop[inside] = self._scores(prop[inside])
+            target = torch.where(inside, ll_prop + lam * base_prop, -math.inf)
             log_u = torch.as_tensor(np.log(rng.random(n)), dtype=U.dtype)
-            accept = inside & (log_u < ll_prop - loglik)
+            accept = inside & (log_u < target - (loglik + lam * base))
             U = torch.where(accept.unsqueeze(-1), prop, U)
             loglik = torch.where(accept, ll_prop, loglik)
+            base = torch.where(accept, base_prop, base)
             rate = float(accept.double().mean())
             accepted += int(accept.sum())
             # Keep the acceptance near a quarter: shrink a proposal that is rejected too often.
             scale *= 0.6 if rate < 0.15 else (1.3 if rate > 0.45 else 1.0)
         self.U, self.loglik = U, loglik
+        if self._base is not None:
+            self._base_loglik = base
         self.logw = torch.full((n,), -math.log(n), dtype=U.dtype)
         info["resampled"] = True
         info["acceptance"] = accepted / max(1, n * self.moves)
+
+    def tempered(
+        self, X: Tensor, y: Tensor, side: Tensor, weight: float, rng: np.random.Generator
+    ) -> LandingPosterior:
+        """This posterior's prior, with outcomes ``(X, y, side)`` kept at ``weight`` each.
+
+        The account a changed cell restarts from: ``p(theta) L_old(theta)^weight``, a power
+        prior. An unknown the change did not touch stays about where the old throws put it
+        (as if ``weight * n`` of them had been seen), one it did touch is free to move as soon
+        as the new outcomes disagree. The particles are brought there by annealing from the
+        prior: the old throws' weight rises from 0 in steps that keep half the effective sample
+        size, each followed by resampling and Metropolis moves, to ``weight``. Later
+        :meth:`updated` calls add the new cell's outcomes at full weight, and the moves keep
+        the old throws' tempered term.
+
+        Args:
+            X: The old cell's throws in the unit cube, ``n x d``.
+            y: Their outcomes, 1 success, 0 failure.
+            side: Their miss sides (-1 short, +1 long, 0 unknown or success).
+            weight: Weight of each old outcome, in ``[0, 1]`` (0: the prior itself).
+            rng: Source of the resampling and Metropolis randomness.
+
+        Raises:
+            InvalidInput: For a weight outside ``[0, 1]``.
+        """
+        w = float(weight)
+        if not 0.0 <= w <= 1.0:
+            raise InvalidInput(f"weight={weight!r} must be in [0, 1]")
+        new = self.fresh()
+        if w == 0.0 or X.shape[0] == 0:
+            return new
+        start = time.perf_counter()
+        new._base = (X.clone(), y.clone(), side.clone())
+        full = new.loglik_of(new.U, X, y, side)
+        new._base_loglik = full
+        half = 0.5 * new.n_particles
+
+        def ess(lw: Tensor) -> float:
+            p = torch.softmax(lw, 0)
+            return float(1.0 / (p * p).sum())
+
+        tau, steps = 0.0, 0
+        while tau < w:
+            full = new._base_loglik
+            if ess(new.logw + (w - tau) * full) >= half:
+                nxt = w
+            else:
+                lo, hi = tau, w
+                for _ in range(40):
+                    mid = 0.5 * (lo + hi)
+                    lo, hi = (mid, hi) if ess(new.logw + (mid - tau) * full) >= half else (lo, mid)
+                nxt = max(lo, tau + 1e-6 * w)
+            lw = new.logw + (nxt - tau) * full
+            increment = float(torch.logsumexp(lw, 0))
+            new.logw = lw - increment
+            new.log_evidence += increment
+            tau = new.base_weight = nxt
+            steps += 1
+            if new.ess < half or tau >= w:
+                new._resample_move(rng, {})
+        new.info = {"ess": new.ess, "steps": steps, "seconds": time.perf_counter() - start}
+        new._set_prediction(_systematic(np.exp(new.logw.numpy()), new.n_predict, rng))
+        return new
 
     def _set_prediction(self, idx: np.ndarray) -> None:
         unique, counts = np.unique(idx, return_counts=True)
@@ -451,6 +543,9 @@ class PhysicsGP(GPClassifier):
         seed: Seed of the initial particle sample.
         doubt: Keep the doubted account of the cell (the description's ``range_doubt``
             above 0): False keeps the stated ranges alone.
+        memory: Weight of each old throw in the account a detected change restarts from
+            (:meth:`restarted` with ``transfer``), in ``[0, 1]``; 0 restarts from the priors.
+        memory_throws: The most recent old throws that account keeps (0: none).
         **gp_options: The residual classifier's options (``max_inducing``, ``kernel``, ...).
 
     Example:
@@ -464,6 +559,10 @@ class PhysicsGP(GPClassifier):
     priors = RESIDUAL_PRIORS
     #: Whether :meth:`fitted` takes the miss sides.
     uses_sides = True
+    # Defaults of the restart's memory for models pickled before it existed.
+    memory = MEMORY
+    memory_throws = MEMORY_THROWS
+    restart_history = MEMORY_THROWS if MEMORY > 0.0 else 0
 
     def __init__(
         self,
@@ -476,6 +575,8 @@ class PhysicsGP(GPClassifier):
         residual_scale: float = RESIDUAL_SCALE,
         seed: int = 0,
         doubt: bool = True,
+        memory: float = MEMORY,
+        memory_throws: int = MEMORY_THROWS,
         _posterior: LandingPosterior | None = None,
         _doubt: LandingPosterior | None = None,
         _gp: _LatentGP | None = None,
@@ -502,6 +603,17 @@ class PhysicsGP(GPClassifier):
             self.priors = residual_priors(scale)
         self.gp_options = dict(gp_options)
         self.doubt = bool(doubt)
+        w = float(memory)
+        if not 0.0 <= w <= 1.0:
+            raise InvalidInput(f"memory={memory!r} must be in [0, 1]")
+        if isinstance(memory_throws, bool) or not isinstance(memory_throws, (int, np.integer)):
+            raise InvalidInput(f"memory_throws={memory_throws!r} must be an integer >= 0")
+        if memory_throws < 0:
+            raise InvalidInput(f"memory_throws={memory_throws!r} must be an integer >= 0")
+        self.memory = w
+        self.memory_throws = int(memory_throws)
+        #: How many old throws :meth:`restarted` takes (the controller passes them).
+        self.restart_history = self.memory_throws if w > 0.0 else 0
         if _posterior is None:
 
             def account(doubted: bool) -> LandingPosterior:
@@ -628,31 +740,60 @@ class PhysicsGP(GPClassifier):
         assert isinstance(new, PhysicsGP)
         return new
 
-    #: :meth:`restarted` is the same for ``transfer`` and ``window``: the old cell's account
-    #: does not carry over, so a resume need not refit it on the throws before a change.
+    #: A resume need not refit this model on the throws before a change: :meth:`restarted`
+    #: takes no posterior from the old model, only (with ``transfer``) the old throws.
     restart_transfers = False
 
-    def restarted(self, transfer: bool = False) -> GPClassifier:
-        """The model a detected change of the cell starts from: the cell's account afresh.
+    def restarted(
+        self, transfer: bool = False, history: tuple[Tensor, Tensor, Tensor] | None = None
+    ) -> GPClassifier:
+        """The model a detected change of the cell starts from.
 
         What the model becomes after :meth:`~bothrow.controller.Controller.adapt`. A change of
-        the cell (a longer release delay, a moved bucket) is a change of its unknowns, so the
-        particle posteriors start again from the cell file's priors and the changed cell is
-        learnt as a new one is, from the outcomes since the change; the residual keeps its
-        hyper-parameters and none of its posterior (:meth:`GPClassifier.restarted`).
+        the cell (a longer release delay, a moved bucket) is a change of some of its unknowns.
+
+        * ``window`` (``transfer`` False): the particle posteriors start again from the cell
+          file's priors, and the changed cell is learnt as a new one is;
+        * ``transfer``: they start from the old throws ``history`` kept at weight
+          :attr:`memory` each (:meth:`LandingPosterior.tempered`, a power prior), so what
+          the change left alone (the bucket when the delay moved) need not be learnt again,
+          while what it changed moves with the first outcomes that disagree.
+
+        Either way the residual keeps its hyper-parameters and none of its posterior
+        (:meth:`GPClassifier.restarted`): it is what the physics got wrong about the old
+        cell, relative to unknowns that may have moved.
 
         Args:
-            transfer: The same for this model: the residual's posterior is what the physics
-                got wrong about the old cell, relative to the old cell's unknowns, and the
-                particles that defined it are gone.
+            transfer: Keep a tempered account of the old throws.
+            history: The old cell's most recent throws ``(X, y, side)`` (unit cube, labels,
+                sides), at most :attr:`memory_throws` of them are kept; None or empty
+                restarts from the priors.
         """
-        del transfer
+        gp = GPClassifier.restarted(self).model  # the residual's hyper-parameters, no posterior
         doubt = self.doubt_posterior
-        new = self._like(
-            self.cell_posterior.fresh(),
-            None if doubt is None else doubt.fresh(),
-            GPClassifier.restarted(self).model,  # the residual's hyper-parameters, no posterior
+        keep = history is not None and self.restart_history > 0 and history[0].shape[0] > 0
+        if not (transfer and keep):
+            new = self._like(
+                self.cell_posterior.fresh(), None if doubt is None else doubt.fresh(), gp
+            )
+            new._fitted = False
+            return new
+        assert history is not None
+        X, y, side = (torch.as_tensor(v, dtype=torch.float64) for v in history)
+        X, y = self._check_data(X, y)
+        side = side.reshape(-1)
+        if not self.sides:
+            side = torch.zeros_like(y)
+        side = torch.where(y > 0.5, torch.zeros_like(side), side)
+        n = self.memory_throws
+        X, y, side = X[-n:], y[-n:], side[-n:]
+        seed = self.cell_posterior.seed
+        posterior = self.cell_posterior.tempered(
+            X, y, side, self.memory, np.random.default_rng([seed, 2])
         )
+        if doubt is not None:
+            doubt = doubt.tempered(X, y, side, self.memory, np.random.default_rng([seed, 3]))
+        new = self._like(posterior, doubt, gp)
         new._fitted = False
         return new
 
@@ -667,6 +808,8 @@ class PhysicsGP(GPClassifier):
             residual=self.residual,
             residual_scale=self.residual_scale,
             doubt=self.doubt,
+            memory=self.memory,
+            memory_throws=self.memory_throws,
             _posterior=posterior,
             _doubt=doubt,
             _gp=gp,

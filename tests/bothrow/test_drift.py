@@ -61,8 +61,16 @@ def test_throws_without_a_prediction_or_before_the_warmup_are_not_tested():
 
 @pytest.mark.parametrize(
     "kwargs",
-    [{"odds_ratio": 1.5}, {"threshold": 0}, {"clip": 0.6}, {"warmup": -1}, {"warmup": 1.5}],
-    ids=["odds", "threshold", "clip", "warmup", "warmup-float"],
+    [
+        {"odds_ratio": 1.5},
+        {"odds_ratio": (0.25, 1.5)},
+        {"odds_ratio": ()},
+        {"threshold": 0},
+        {"clip": 0.6},
+        {"warmup": -1},
+        {"warmup": 1.5},
+    ],
+    ids=["odds", "bank-odds", "bank-empty", "threshold", "clip", "warmup", "warmup-float"],
 )
 def test_bad_settings_are_refused(kwargs):
     with pytest.raises(InvalidInput, match=next(iter(kwargs))):
@@ -83,6 +91,43 @@ def test_the_false_alarm_bound_holds_and_is_not_vacuous_at_a_low_threshold(p):
     alarms, _ = false_alarm_rate(stream, rng, threshold=3.0)
     bound = false_alarm_bound(stream, threshold=3.0)
     assert alarms <= bound <= 8 * alarms
-    # Never above n e^-h, and throws without a prediction are not counted.
-    assert false_alarm_bound(stream) <= stream.size * math.exp(-9.0)
+    # Never above n e^-h a test (the default bank has two), and throws without a prediction
+    # are not counted.
+    assert false_alarm_bound(stream, odds_ratio=0.25) <= stream.size * math.exp(-9.0)
+    assert false_alarm_bound(stream) <= 2 * stream.size * math.exp(-9.0)
     assert false_alarm_bound([None, float("nan")]) == 0.0
+
+
+def _first_alarm(cusum, p, outcomes):
+    for seq, r in enumerate(outcomes, start=1):
+        found = cusum.update(seq, p, int(r))
+        if found is not None:
+            return found
+    return None
+
+
+@pytest.mark.parametrize("after", [0.3, 0.85], ids=["sharp", "mild"])
+def test_a_bank_alarms_with_its_first_test_and_names_it(after):
+    rng = np.random.default_rng(4)
+    outcomes = np.concatenate([_stream(rng, 0.97, 300), _stream(rng, after, 300)])
+    bank = _first_alarm(BernoulliCusum((0.25, 0.05), warmup=0), 0.97, outcomes)
+    singles = [_first_alarm(BernoulliCusum(o, warmup=0), 0.97, outcomes) for o in (0.25, 0.05)]
+    assert bank is not None and bank.seq > 300
+    # Each test runs on its own until the first alarm: the bank's is the earlier one's.
+    first = min((d for d in singles if d is not None), key=lambda d: d.seq)
+    assert (bank.seq, bank.change_seq, bank.odds_ratio) == (
+        first.seq,
+        first.change_seq,
+        first.odds_ratio,
+    )
+    # A sharp drop is caught first by the sharp alternative, a mild one by the mild.
+    assert bank.odds_ratio == (0.05 if after < 0.5 else 0.25)
+
+
+def test_a_banks_bound_is_the_sum_of_its_tests():
+    p = np.random.default_rng(5).uniform(0.6, 0.99, 2000)
+    bank = false_alarm_bound(p, odds_ratio=(0.25, 0.05))
+    parts = [false_alarm_bound(p, odds_ratio=o) for o in (0.25, 0.05)]
+    assert bank == pytest.approx(sum(parts), rel=1e-12)
+    assert BernoulliCusum().odds_ratios == (0.25, 0.05)
+    assert BernoulliCusum(0.25).odds_ratio == 0.25

@@ -406,3 +406,110 @@ def test_a_physics_controller_adapts_by_restarting_its_account_of_the_cell():
     )
     assert new.cell_posterior.log_evidence == pytest.approx(fresh.log_evidence, abs=1e-9)
     assert new.cell_posterior.log_evidence != pytest.approx(old.cell_posterior.log_evidence)
+
+
+def _sequential_reference(X, y, side, particles=1024):
+    """The posterior by sequential updates of many particles, as the controller refits."""
+    post = LandingPosterior(paper_cell(), paper_space(), sides=True, particles=particles, seed=1)
+    rng = np.random.default_rng(2)
+    for k in range(10, X.shape[0] + 1, 10):
+        post = post.updated(X[:k], y[:k], side[:k], rng)
+    return post
+
+
+def test_tempered_account_is_a_power_prior_between_the_prior_and_the_posterior():
+    X, y, side, truth = _own_family_data(60, seed=4, sides=True)
+    post = LandingPosterior(paper_cell(), paper_space(), sides=True, particles=256, seed=0)
+    rng = np.random.default_rng(0)
+    # Weight 0 is the prior itself, particle for particle.
+    zero = post.tempered(X, y, side, 0.0, rng)
+    assert torch.equal(zero.U, post.U) and zero.log_evidence == 0.0 and zero._base is None
+    # Weight 1 is the posterior on the same throws, evidence included (annealed SMC).
+    full = _sequential_reference(X, y, side)
+    one = post.tempered(X, y, side, 1.0, rng)
+    for name in ("bucket_near", "bucket_far", "release_latency"):
+        assert one.summary()[name][0] == pytest.approx(full.summary()[name][0], abs=0.006)
+    assert one.log_evidence == pytest.approx(full.log_evidence, abs=1.0)
+    assert one.info["steps"] > 1  # annealed in steps, not one reweighting
+    # In between: what the old throws said, held less firmly.
+    tenth = post.tempered(X, y, side, 0.1, rng)
+    prior_sd = {"bucket_far": 0.1 / math.sqrt(12), "release_latency": 0.08 / math.sqrt(12)}
+    for name, wide in prior_sd.items():
+        assert one.summary()[name][1] < tenth.summary()[name][1] < wide
+    with pytest.raises(InvalidInput, match="weight=1.5"):
+        post.tempered(X, y, side, 1.5, rng)
+
+
+def test_tempered_account_is_kept_through_updates_and_moves():
+    X, y, side, _ = _own_family_data(60, seed=4, sides=True)
+    post = LandingPosterior(paper_cell(), paper_space(), sides=True, particles=256, seed=0)
+    rng = np.random.default_rng(0)
+    # The first 30 throws at full weight, then the last 30 as data: the posterior on all 60.
+    split = post.tempered(X[:30], y[:30], side[:30], 1.0, rng)
+    for k in (40, 50, 60):
+        split = split.updated(X[30:k], y[30:k], side[30:k], rng)
+    assert split.info["resampled"] or split.ess < 256
+    whole = _sequential_reference(X, y, side)
+    for name in ("bucket_near", "bucket_far", "release_latency"):
+        assert split.summary()[name][0] == pytest.approx(whole.summary()[name][0], abs=0.006)
+    # The bookkeeping after the moves: each particle's terms are its own.
+    assert split._base is not None and split._base[0].shape[0] == 30
+    torch.testing.assert_close(split._base_loglik, split.loglik_of(split.U, *split._base))
+    torch.testing.assert_close(split.loglik, split.loglik_of(split.U, *split._data))
+
+
+def test_restarted_with_transfer_keeps_the_latest_old_throws_at_the_memory_weight():
+    X, y, side, _ = _own_family_data(60, seed=4, sides=True)
+    space = paper_space()
+    old = PhysicsGP(space, sides=True, seed=2, particles=128, memory=0.1, memory_throws=40)
+    old = old.fitted(X, y, seed=0, side=side)
+    new = old.restarted(transfer=True, history=(X, y, side))
+    assert old.restart_history == 40 and new.memory == old.memory == 0.1
+    for account in (new.cell_posterior, new.doubt_posterior):
+        assert account.base_weight == pytest.approx(0.1) and account._data is None
+        torch.testing.assert_close(account._base[0], X[-40:])
+        torch.testing.assert_close(account._base[2], torch.where(y > 0.5, 0.0, side)[-40:])
+    assert not new._fitted and new.memory_throws == 40
+    # Without history, with memory 0, or for `window`: the cell file's priors.
+    forgetful = PhysicsGP(space, sides=True, seed=2, particles=128)
+    assert forgetful.memory == 0.0 and forgetful.restart_history == 0
+    for fresh in (
+        old.restarted(transfer=True),
+        old.restarted(transfer=False, history=(X, y, side)),
+        forgetful.restarted(transfer=True, history=(X, y, side)),
+    ):
+        assert fresh.cell_posterior._base is None and fresh.cell_posterior.log_evidence == 0.0
+    for bad, match in (({"memory": -0.1}, "memory=-0.1"), ({"memory_throws": 2.5}, "2.5")):
+        with pytest.raises(InvalidInput, match=match):
+            PhysicsGP(space, **bad)
+
+
+def test_a_physics_controller_hands_the_throws_before_the_change_to_transfer():
+    from sims import ProjectileCell
+
+    cell = ProjectileCell(seed=4)
+    ctrl = Controller.preset(
+        "gp-phys",
+        seed=0,
+        refit_every=0,
+        particles=64,
+        policy="greedy",
+        memory=0.1,
+        memory_throws=10,
+    )
+    rng = np.random.default_rng(1)
+    S, A = cell.space.context.sample(rng, 20)[:, 0], cell.space.action.sample(rng, 20)
+    for s, a in zip(S, A, strict=True):
+        ctrl.observe(s, a, cell.throw(s, a))
+    ctrl.refit()
+    X, y = ctrl.training_data()
+    ctrl.adapt(15, "transfer")
+    ctrl.refit()
+    new = ctrl.model
+    assert isinstance(new, PhysicsGP) and ctrl.window_start == 15
+    # The old cell's last 10 throws before the change, kept at the memory's weight; the 5
+    # since it as data.
+    base = new.cell_posterior._base
+    torch.testing.assert_close(base[0], X[5:15])
+    torch.testing.assert_close(base[1], y[5:15])
+    torch.testing.assert_close(new.cell_posterior._data[0], X[15:])

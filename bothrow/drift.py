@@ -74,10 +74,10 @@ __all__ = [
     "false_alarm_rate",
 ]
 
-#: Odds ratios of the alternatives, a bank of two tests: a change that makes success four times
-#: less likely in odds (a few more misses in a hundred), and one that makes it twenty times less
-#: likely (the throws the model was sure of now miss about half the time).
-DEFAULT_ODDS_RATIO = (0.25, 0.05)
+#: Odds ratio of the alternative: a change that makes success four times less likely in odds.
+#: A bank (``(0.25, 0.05)``, :class:`BernoulliCusum`) alarms sooner after a large change but made
+#: more misses in the drift study, so the default stays one test (docs/studies/drift.md).
+DEFAULT_ODDS_RATIO: float | tuple[float, ...] = 0.25
 #: Alarm threshold ``h`` on the CUSUM statistic (log-likelihood ratio units).
 DEFAULT_THRESHOLD = 9.0
 #: Predictions are clipped to ``[clip, 1 - clip]`` before the test.
@@ -142,7 +142,8 @@ class BernoulliCusum:
     the alarm, and all restart from 0. A mild alternative (1/4) gathers the evidence of a change
     that costs a few stones in a hundred; a sharp one (1/20) alarms after three or four misses the
     model was sure of, where the mild one needs about eight. The false-alarm bound of the bank is
-    the sum of its tests' (:func:`false_alarm_bound`).
+    the sum of its tests' (:func:`false_alarm_bound`). The default is the mild test alone: in the
+    drift study the bank's earlier alarms made the physics-informed preset's restarts miss more.
 
     Args:
         odds_ratio: Odds ratio of the alternative, in (0, 1), or a sequence of them (a bank).

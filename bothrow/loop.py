@@ -979,9 +979,11 @@ def run(
                     refit_s += _adapt(found, start, adapt, controller, refitter, store, run_id)
                     stats.detections.append(found)
                     _sync(stats, refitter)
-                    # The adaptation's fit already holds this outcome.
+                    # The adaptation's fit already holds this outcome (with `none` nothing
+                    # was fitted: the refit schedule goes on as if no test ran).
                     adapted = adapt != "none"
-                    since = 0
+                    if adapted:
+                        since = 0
             if outcome.known and not adapted:
                 since += 1
                 if every and since >= every:

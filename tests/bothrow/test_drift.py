@@ -91,10 +91,10 @@ def test_the_false_alarm_bound_holds_and_is_not_vacuous_at_a_low_threshold(p):
     alarms, _ = false_alarm_rate(stream, rng, threshold=3.0)
     bound = false_alarm_bound(stream, threshold=3.0)
     assert alarms <= bound <= 8 * alarms
-    # Never above n e^-h a test (the default bank has two), and throws without a prediction
+    # Never above n e^-h a test (a bank of two: 2 n e^-h), and throws without a prediction
     # are not counted.
-    assert false_alarm_bound(stream, odds_ratio=0.25) <= stream.size * math.exp(-9.0)
-    assert false_alarm_bound(stream) <= 2 * stream.size * math.exp(-9.0)
+    assert false_alarm_bound(stream) <= stream.size * math.exp(-9.0)
+    assert false_alarm_bound(stream, odds_ratio=(0.25, 0.05)) <= 2 * stream.size * math.exp(-9.0)
     assert false_alarm_bound([None, float("nan")]) == 0.0
 
 
@@ -129,5 +129,5 @@ def test_a_banks_bound_is_the_sum_of_its_tests():
     bank = false_alarm_bound(p, odds_ratio=(0.25, 0.05))
     parts = [false_alarm_bound(p, odds_ratio=o) for o in (0.25, 0.05)]
     assert bank == pytest.approx(sum(parts), rel=1e-12)
-    assert BernoulliCusum().odds_ratios == (0.25, 0.05)
-    assert BernoulliCusum(0.25).odds_ratio == 0.25
+    assert BernoulliCusum((0.25, 0.05)).odds_ratio == (0.25, 0.05)
+    assert BernoulliCusum().odds_ratio == 0.25 and BernoulliCusum().odds_ratios == (0.25,)

@@ -530,6 +530,31 @@ def test_no_change_is_tested_when_adapt_is_none(store):
     assert "changes" not in stats.line()
 
 
+def test_adapt_none_only_logs_its_detections_and_throws_as_no_test_does(tmp_path):
+    from bothrow.drift import BernoulliCusum
+
+    runs = {}
+    for adapt in (None, "none"):
+        with Store(str(tmp_path / f"{adapt}.db")) as s:
+            stats = run(
+                BreaksAt(16),
+                _paper(seed=14, refit_every=5),
+                s,
+                throws=40,
+                background=False,
+                table=False,
+                detector=BernoulliCusum(warmup=5, threshold=3.0),
+                adapt=adapt,
+            )
+            runs[adapt] = (
+                stats.detections,
+                [(r.action, r.outcome) for r in s.throws(stats.run_id)],
+            )
+    # The test alarmed (and logged) without moving the refit schedule: the same throws.
+    assert runs["none"][0] and not runs[None][0]
+    assert runs["none"][1] == runs[None][1]
+
+
 def test_bad_adaptation_is_refused(store):
     with pytest.raises(InvalidInput, match="adapt='forget'"):
         run(ProjectileCell(seed=0), _paper(), store, throws=1, adapt="forget")

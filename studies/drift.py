@@ -88,6 +88,8 @@ class DriftStudyConfig:
         from_runs: Instead of running, summarise the results of the seeds stored in this folder.
         detectors: Also compare change tests ODDS:THRESHOLD (e.g. 0.5:9; a bank: 0.25,0.05:9)
             on the runs' streams.
+        test: The loop's own change test in the continuations, ODDS[,ODDS]:THRESHOLD (empty:
+            bothrow's default, 0.25:9); a folder's results all come from one test.
     """
 
     scenarios: tuple[str, ...] = SCENARIOS
@@ -107,6 +109,7 @@ class DriftStudyConfig:
     figures: str = ""
     from_runs: str = ""
     detectors: tuple[str, ...] = ()
+    test: str = ""
 
 
 def parse_detector(text: str) -> tuple[float | tuple[float, ...], float]:
@@ -127,9 +130,17 @@ def parse_detector(text: str) -> tuple[float | tuple[float, ...], float]:
         ) from None
 
 
-def _loop(cell: Any, ctrl: Any, throws: int, adapt: str | None, progress: Any) -> Any:
+def _loop(
+    cell: Any, ctrl: Any, throws: int, adapt: str | None, progress: Any, test: str = ""
+) -> Any:
+    from bothrow.drift import BernoulliCusum
     from bothrow.loop import run
     from bothrow.store import Store
+
+    detector = None
+    if test:
+        odds, h = parse_detector(test)
+        detector = BernoulliCusum(odds, h)
 
     with Store(":memory:", space=ctrl.space) as store:
         stats = run(
@@ -141,6 +152,7 @@ def _loop(cell: Any, ctrl: Any, throws: int, adapt: str | None, progress: Any) -
             table=False,
             adapt=adapt,
             progress=progress,
+            detector=detector,
         )
         recs = store.throws(stats.run_id)
         detections = store.detections(stats.run_id)
@@ -197,8 +209,11 @@ def continuation(
     eval_contexts: int,
     state: str,
     save: str = "",
+    test: str = "",
 ) -> dict[str, Any]:
     """One continuation of a seed's stationary state: the change, then ``after`` throws.
+
+    ``test`` is the loop's change test, ``ODDS[,ODDS]:THRESHOLD`` (empty: the default).
 
     With ``save`` the result is also written there (JSON), and a result already there is
     returned as it is: an interrupted study resumes where it stopped.
@@ -244,7 +259,7 @@ def continuation(
     adapt = {"none": "none", "restart": None}.get(variant, variant.removesuffix("-known"))
     change_at = cell.throws_made + 1
     start = time.perf_counter()
-    _, recs, detections = _loop(cell, ctrl, after, adapt, progress)
+    _, recs, detections = _loop(cell, ctrl, after, adapt, progress, test)
     result = {
         "seed": seed,
         "scenario": scenario,
@@ -601,6 +616,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         if v not in VARIANTS:
             raise SystemExit(f"unknown variant {v!r}: one of {', '.join(VARIANTS)}")
     parse_preset(cfg.preset)
+    if cfg.test:
+        parse_detector(cfg.test)
     settings = [parse_detector(d) for d in cfg.detectors]
     out = Path(cfg.from_runs) if cfg.from_runs else output_dir(cfg.out, "drift")
     workers = cfg.workers or None
@@ -636,6 +653,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 "eval_contexts": cfg.eval_contexts,
                 "state": states[s],
                 "save": str(out / f"run-{scenario}-{variant}-seed{s}.json"),
+                "test": cfg.test,
             }
             for s in seeds
             for scenario in cfg.scenarios

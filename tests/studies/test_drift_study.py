@@ -1,5 +1,7 @@
 import json
 
+import pytest
+
 from studies.drift import main, misses_until, target_ratios
 
 
@@ -62,3 +64,20 @@ def test_the_study_runs_end_to_end_on_a_tiny_budget(tmp_path):
     # Summarising again from the stored runs gives the same table.
     assert main([*argv, "--from-runs", str(folder)]) == 0
     assert (folder / "table.md").read_text() == table
+
+
+def test_the_loops_test_and_compared_tests_may_be_banks(tmp_path):
+    from studies.drift import parse_detector
+
+    assert parse_detector("0.25:9") == (0.25, 9.0)
+    assert parse_detector("0.25,0.05:9") == ((0.25, 0.05), 9.0)
+    with pytest.raises(SystemExit, match="'0.25;9'"):
+        parse_detector("0.25;9")
+    argv = ["--scenarios", "step-delay", "--variants", "none", "--before", "12", "--after", "6"]
+    argv += ["--refit-every", "6", "--eval-every", "3", "--eval-contexts", "3"]
+    argv += ["--false-alarm-throws", "50", "--workers", "1", "--out", str(tmp_path)]
+    with pytest.raises(SystemExit, match="'bad'"):
+        main([*argv, "--test", "bad"])
+    assert main([*argv, "--test", "0.25,0.05:9", "--detectors", "0.25,0.05:9", "0.25:9"]) == 0
+    table = (tmp_path / "drift" / "detectors.md").read_text()
+    assert "| 0.25, 0.05 | 9 |" in table and "| 0.25 | 9 |" in table

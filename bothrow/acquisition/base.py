@@ -123,14 +123,15 @@ def optimize_actions(
     """
     contexts = contexts.to(torch.float64).reshape(-1, contexts.shape[-1])
     m = contexts.shape[0]
+    known = None
     if raw_samples is None:
         starts = torch.as_tensor(rng.random((m, num_restarts, action_dim)), dtype=torch.float64)
     else:
-        starts = _screened_starts(acqf, contexts, action_dim, rng, num_restarts, raw_samples)
+        starts, known = _screened_starts(acqf, contexts, action_dim, rng, num_restarts, raw_samples)
     if seeds is not None:
         seeds = seeds.to(torch.float64).reshape(m, -1, action_dim).clamp(0.0, 1.0)
         starts = torch.cat([starts, seeds], dim=1)
-    A, value = _polish(acqf, contexts, starts, maxiter, rng)
+    A, value = _polish(acqf, contexts, starts, maxiter, rng, known)
     if neighbours > 0 and m > 1:
         near = _nearest(contexts, min(int(neighbours) + 1, m))
         for _ in range(SEEDING_ROUNDS):
@@ -156,8 +157,12 @@ def _screened_starts(
     rng: np.random.Generator,
     k: int,
     n: int,
-) -> Tensor:
-    """``k`` well-separated good starts for each context from a screen of ``n``: ``m x k x d_a``."""
+) -> tuple[Tensor, Tensor]:
+    """``k`` well-separated good starts for each context from a screen of ``n``.
+
+    Returns:
+        The starts, ``m x k x d_a``, and their values, ``m x k``.
+    """
     m = contexts.shape[0]
     n = max(int(n), int(k))
     sobol = qmc.Sobol(action_dim, scramble=True, seed=rng).random(n)
@@ -165,7 +170,8 @@ def _screened_starts(
         (sobol[None] + rng.random((m, 1, action_dim))) % 1.0, dtype=torch.float64
     )
     with torch.no_grad():
-        score = acqf(_joint(contexts, cand)).reshape(m, n).clone()
+        value = acqf(_joint(contexts, cand)).reshape(m, n)
+    score = value.clone()
     rows = torch.arange(m)
     picks = []
     for _ in range(k):
@@ -176,7 +182,8 @@ def _screened_starts(
         score = torch.where(far < START_SEPARATION, score - _PENALTY, score)
         score[rows, j] = -math.inf
     idx = torch.stack(picks, dim=1)
-    return torch.gather(cand, 1, idx.unsqueeze(-1).expand(-1, -1, action_dim))
+    starts = torch.gather(cand, 1, idx.unsqueeze(-1).expand(-1, -1, action_dim))
+    return starts, torch.gather(value, 1, idx)
 
 
 #: Derivative-free search (``maxiter=0``): the first and the last half-width of the local
@@ -189,7 +196,11 @@ LOCAL_TOLERANCE = 1e-3
 
 
 def _local_search(
-    acqf: AcquisitionFunction, contexts: Tensor, starts: Tensor, rng: np.random.Generator
+    acqf: AcquisitionFunction,
+    contexts: Tensor,
+    starts: Tensor,
+    rng: np.random.Generator,
+    known: Tensor | None = None,
 ) -> tuple[Tensor, Tensor]:
     """Derivative-free search from each start: a pattern search with random clouds.
 
@@ -202,6 +213,9 @@ def _local_search(
     did not shrinks it 2.5 times, until every ``r`` is below the last of :data:`LOCAL_RADIUS`
     or :data:`LOCAL_ROUNDS` rounds have run.
 
+    ``known`` (``m x j``) are the values of the first ``j`` starts, when the screen that chose
+    them has evaluated them already; the rest are evaluated here.
+
     Returns:
         Best action ``m x d_a`` and its value ``m``.
     """
@@ -210,8 +224,14 @@ def _local_search(
     first, last = LOCAL_RADIUS
     radius = torch.full((m, k, 1, 1), first, dtype=torch.float64)
     rows, cols = torch.arange(m)[:, None], torch.arange(k)[None, :]
+    j = 0 if known is None else int(known.shape[1])
     with torch.no_grad():
-        value = acqf(_joint(contexts, best)).reshape(m, k)
+        value = torch.empty(m, k, dtype=torch.float64)
+        if j > 0:
+            assert known is not None
+            value[:, :j] = known
+        if j < k:
+            value[:, j:] = acqf(_joint(contexts, best[:, j:])).reshape(m, k - j)
         for _ in range(LOCAL_ROUNDS):
             if bool((radius < last).all()):
                 break
@@ -241,13 +261,15 @@ def _polish(
     starts: Tensor,
     maxiter: int,
     rng: np.random.Generator | None = None,
+    known: Tensor | None = None,
 ) -> tuple[Tensor, Tensor]:
     """L-BFGS-B from each start (``m x k x d_a``): best action ``m x d_a`` and its value ``m``.
 
-    ``maxiter=0`` searches without gradients instead (:func:`_local_search`).
+    ``maxiter=0`` searches without gradients instead (:func:`_local_search`, which takes the
+    first starts' ``known`` values instead of evaluating them again).
     """
     if maxiter == 0:
-        return _local_search(acqf, contexts, starts, rng or np.random.default_rng(0))
+        return _local_search(acqf, contexts, starts, rng or np.random.default_rng(0), known)
     m, k, d_a = starts.shape
     d_s = contexts.shape[-1]
     X0 = _joint(contexts, starts)

@@ -96,9 +96,22 @@ def _probit(p: Tensor) -> Tensor:
     return torch.special.ndtri(p.clamp(1e-6, 1.0 - 1e-6))
 
 
+#: Standardised distances beyond this are in the normal's far tail (``Phi(-12) = 1.8e-33``):
+#: ``Phi`` and ``phi`` take the argument clamped here. Their value changes by less than 1e-31,
+#: and single-precision ``exp`` and ``erfc`` run about ten times slower on arguments whose
+#: result underflows (most of a decision's evaluations, far from the bucket's edges).
+_TAIL = 12.0
+
+
+def _tail_cdf(u: Tensor) -> Tensor:
+    """``Phi(u)`` with ``u`` clamped to ``[-_TAIL, _TAIL]`` (see :data:`_TAIL`)."""
+    return normal_cdf(u.clamp(-_TAIL, _TAIL))
+
+
 def _antiderivative_cdf(u: Tensor) -> Tensor:
-    """``G(u) = u Phi(u) + phi(u)``, whose derivative is ``Phi(u)``."""
-    return u * normal_cdf(u) + torch.exp(-0.5 * u * u) / math.sqrt(2.0 * math.pi)
+    """``G(u) = u Phi(u) + phi(u)``, whose derivative is ``Phi(u)`` (tails as :data:`_TAIL`)."""
+    c = u.clamp(-_TAIL, _TAIL)
+    return u * normal_cdf(c) + torch.exp(-0.5 * c * c) / math.sqrt(2.0 * math.pi)
 
 
 def _systematic(weights: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -266,7 +279,7 @@ class LandingPosterior:
         def below(edge: Tensor) -> Tensor:
             g = _antiderivative_cdf((edge - x) / sigma)
             wide = scale * (g[..., :-1] - g[..., 1:])
-            point = normal_cdf((edge - middle) / sigma)
+            point = _tail_cdf((edge - middle) / sigma)
             return torch.where(narrow, point, wide).clamp(0.0, 1.0).mean(-1)
 
         short = below(near + d.object_radius)

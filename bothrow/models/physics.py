@@ -97,9 +97,10 @@ def _probit(p: Tensor) -> Tensor:
 
 
 #: Standardised distances beyond this are in the normal's far tail (``Phi(-12) = 1.8e-33``):
-#: ``Phi`` and ``phi`` take the argument clamped here. Their value changes by less than 1e-31,
-#: and single-precision ``exp`` and ``erfc`` run about ten times slower on arguments whose
-#: result underflows (most of a decision's evaluations, far from the bucket's edges).
+#: ``Phi`` and ``phi`` take the argument clamped here, which changes a landing probability by
+#: less than 1e-30, and single-precision ``exp`` and ``erfc`` run about ten times slower on
+#: arguments whose result underflows (most of a decision's evaluations, far from the bucket's
+#: edges).
 _TAIL = 12.0
 
 
@@ -109,9 +110,14 @@ def _tail_cdf(u: Tensor) -> Tensor:
 
 
 def _antiderivative_cdf(u: Tensor) -> Tensor:
-    """``G(u) = u Phi(u) + phi(u)``, whose derivative is ``Phi(u)`` (tails as :data:`_TAIL`)."""
-    c = u.clamp(-_TAIL, _TAIL)
-    return u * normal_cdf(c) + torch.exp(-0.5 * c * c) / math.sqrt(2.0 * math.pi)
+    """``G(u) = u Phi(u) + phi(u)``, whose derivative is ``Phi(u)`` (tails as :data:`_TAIL`).
+
+    Below ``-_TAIL`` it is ``G(-_TAIL)`` (about 1e-34, the true value lies between it and 0);
+    above ``_TAIL``, ``u`` plus ``phi(_TAIL)``.
+    """
+    lo = u.clamp_min(-_TAIL)
+    c = lo.clamp_max(_TAIL)
+    return lo * normal_cdf(c) + torch.exp(-0.5 * c * c) / math.sqrt(2.0 * math.pi)
 
 
 def _systematic(weights: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:

@@ -53,6 +53,26 @@ def test_class_probabilities_against_brute_force(nodes):
     assert float(np.mean(np.abs(short[:, 0].numpy() - ref_s))) < tol / 20
 
 
+def test_antiderivative_of_the_normal_cdf_holds_in_the_far_tails():
+    # G(u) = u Phi(u) + phi(u): G(u) -> 0 below, G(u) - u -> 0 above, G' = Phi everywhere.
+    from bothrow.models.physics import _antiderivative_cdf, _tail_cdf
+
+    u = torch.tensor([-1e4, -200.0, -40.0, -13.0, -5.0, 0.0, 2.5, 11.0, 40.0, 1e4], dtype=T64)
+    exact = u.numpy() * norm.cdf(u.numpy()) + norm.pdf(u.numpy())
+    for dtype, rtol in ((torch.float32, 1e-5), (T64, 1e-12)):
+        g = _antiderivative_cdf(u.to(dtype)).double().numpy()
+        np.testing.assert_allclose(g, exact, rtol=rtol, atol=1e-30)
+        np.testing.assert_allclose(_tail_cdf(u.to(dtype)).double().numpy(), norm.cdf(u), atol=1e-30)
+    # Far from both walls a miss is certain and its side too (up to float32's rounding of u).
+    space = paper_space()
+    post = LandingPosterior(paper_cell(), space)
+    far = THETA.clone()
+    far[0, :2] = torch.tensor([5.0, 6.0])  # the bucket far beyond any throw: every throw short
+    A = space.action.sample(np.random.default_rng(1), 50)
+    short, long = post.class_probabilities(_joint(space, np.zeros(50), A), far)
+    assert torch.all(short > 0.999) and torch.all(long < 1e-4)
+
+
 def test_ordinal_likelihood_by_hand():
     # One throw, spread 0: the landing x is one number; P(short) = Phi((near + r - x) / sd).
     space = paper_space()

@@ -562,19 +562,21 @@ def figures(runs: list[dict], cfg: DriftStudyConfig, out: Path) -> list[Path]:
     fig, axes = plt.subplots(1, len(scenarios), figsize=(4.2 * len(scenarios), 3.4), sharey=True)
     axes = np.atleast_1d(axes)
     for ax, scenario in zip(axes, scenarios, strict=True):
-        for variant in cfg.variants:
+        # One colour per variant across the panels, and each panel's own legend (a panel may
+        # hold fewer variants: the stationary check runs without adapting).
+        for i, variant in enumerate(cfg.variants):
             group = [r for r in runs if r["scenario"] == scenario and r["variant"] == variant]
             if not group:
                 continue
             k = np.asarray(group[0]["k_eval"])
             esr = np.mean([r["esr"] for r in group], axis=0)
-            ax.plot(k, esr, label=variant)
+            ax.plot(k, esr, label=variant, color=f"C{i % 10}")
         ax.axhline(0.9, color="grey", lw=0.8, ls="--")
         ax.set_title(scenario)
         ax.set_xlabel("throws after the change")
         ax.set_ylim(0.0, 1.02)
+        ax.legend(loc="lower right")
     axes[0].set_ylabel("greedy ESR (true)")
-    axes[-1].legend(loc="lower right")
     fig.tight_layout()
     path = out / "drift-esr.png"
     fig.savefig(path, dpi=120)

@@ -9,7 +9,8 @@ Figures:
 
 - decision time, context to action (``Controller.act`` and ``best``), p50/p99 in ms, without a
   table (direct optimisation) and with one (a lookup), the latter also while a background refit
-  runs in the same process;
+  runs in the same process; an exploratory acquisition the table does not hold (Thompson
+  sampling, information-directed) is timed directly only;
 - refit time against the number of stored throws: a fit from scratch, the warm-started refit
   as the data grows to that size, and the steady-state refit after 1% more throws (what the
   loop does), in seconds;
@@ -34,6 +35,7 @@ import numpy as np
 import torch
 
 from bothrow import Controller
+from bothrow.acquisition.greedy import EpsilonGreedyPolicy
 from bothrow.loop import run
 from bothrow.store import Store
 from bothrow.table import build_table, tabulated_acquisitions
@@ -105,7 +107,12 @@ def bench_decisions(preset: str, n_train: int, n_direct: int, n_table: int) -> d
             np.mean([table.lookup(ctrl.greedy, [u]) is None for u in U])
         )
     ctrl.attach_table(table)
-    res["act_table"] = _time_decisions(ctrl, "act", n_table, 4)
+    acq = ctrl.acquisition
+    inner = acq.inner if isinstance(acq, EpsilonGreedyPolicy) else acq
+    tabulated = table is not None and any(inner is a for a in tabulated_acquisitions(ctrl))
+    # An exploratory acquisition the table does not hold (Thompson sampling, information-
+    # directed) decides directly with or without it: its direct timing above is its cost.
+    res["act_table"] = _time_decisions(ctrl, "act", n_table, 4) if tabulated else None
     res["best_table"] = _time_decisions(ctrl, "best", n_table, 5)
     # The same lookups while refits (fit + table, as the loop's worker does) run back to back
     # in a background thread of the same process.
@@ -228,6 +235,9 @@ def main(argv: list[str] | None = None) -> int:
             results["decisions"].append(d)
             print(f"decisions {preset} (n={args.n_train}):")
             for k in ("act_direct", "best_direct", "act_table", "best_table"):
+                if d[k] is None:
+                    print(f"  {k:26s} not tabulated: as act_direct")
+                    continue
                 print(f"  {k:26s} p50 {d[k]['p50_ms']:9.4f} ms  p99 {d[k]['p99_ms']:9.4f} ms")
             k = "best_table_during_refit"
             print(f"  {k:26s} p50 {d[k]['p50_ms']:9.4f} ms  p99 {d[k]['p99_ms']:9.4f} ms")

@@ -58,7 +58,7 @@ from bothrow.errors import FitWarning, InvalidInput
 from bothrow.models.base import SuccessModel
 from bothrow.space import Space
 from bothrow.store import Store, ThrowRecord
-from bothrow.table import DecisionTable, build_table, tabulated_acquisitions
+from bothrow.table import DecisionTable, build_table, serves_exploration, tabulated_acquisitions
 from bothrow.types import Cell, Outcome
 
 if TYPE_CHECKING:
@@ -801,7 +801,11 @@ def run(
         run_id: Run to extend (resume); a new run is started by default.
         config: Configuration recorded with a new run.
         background: Refit in a background thread (False: synchronously, deterministic).
-        table: Tabulate decisions after refits (see :class:`Refitter` for when).
+        table: Tabulate decisions after refits (see :class:`Refitter` for when), where a table
+            serves the loop's throws (:func:`~bothrow.table.serves_exploration`): the loop
+            throws ``act`` alone, so a policy that draws afresh at every throw (Thompson
+            sampling, information-directed) gets none, and its models are installed as soon
+            as they are fitted.
         table_size: Grid contexts in a table.
         tolerance: Interpolation tolerance of a table.
         seed: Seed of the refits (drawn from the controller's generator by default).
@@ -850,6 +854,7 @@ def run(
     stop = stop or threading.Event()
     if seed is None:
         seed = int(controller.rng.integers(2**31))
+    table = bool(table) and serves_exploration(controller)
     refitter = Refitter(controller, seed, table, table_size, tolerance, background, wait_for_table)
     caller_catch_up = controller.catch_up
     controller.catch_up = bool(background) if catch_up is None else bool(catch_up)

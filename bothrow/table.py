@@ -41,7 +41,13 @@ from bothrow.models.base import SuccessModel
 if TYPE_CHECKING:
     from bothrow.controller import Controller
 
-__all__ = ["DecisionTable", "TableEntry", "build_table", "tabulated_acquisitions"]
+__all__ = [
+    "DecisionTable",
+    "TableEntry",
+    "build_table",
+    "serves_exploration",
+    "tabulated_acquisitions",
+]
 
 log = logging.getLogger(__name__)
 
@@ -199,6 +205,18 @@ def tabulated_acquisitions(controller: Controller) -> list[Policy]:
     if acq.deterministic and all(acq is not a for a in out):
         out.append(acq)
     return out
+
+
+def serves_exploration(controller: Controller) -> bool:
+    """Whether a table would hold the controller's exploratory choice (what ``act`` throws).
+
+    False for an acquisition that draws afresh at every decision (Thompson sampling,
+    information-directed sampling): its ``act`` optimises directly with or without a table,
+    which then serves only the greedy ``best``.
+    """
+    acq = controller.acquisition
+    inner = acq.inner if isinstance(acq, EpsilonGreedyPolicy) else acq
+    return any(inner is a for a in tabulated_acquisitions(controller))
 
 
 def _values(

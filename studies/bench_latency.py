@@ -35,10 +35,9 @@ import numpy as np
 import torch
 
 from bothrow import Controller
-from bothrow.acquisition.greedy import EpsilonGreedyPolicy
 from bothrow.loop import run
 from bothrow.store import Store
-from bothrow.table import build_table, tabulated_acquisitions
+from bothrow.table import build_table, serves_exploration, tabulated_acquisitions
 from sims import ProjectileCell
 
 
@@ -107,9 +106,7 @@ def bench_decisions(preset: str, n_train: int, n_direct: int, n_table: int) -> d
             np.mean([table.lookup(ctrl.greedy, [u]) is None for u in U])
         )
     ctrl.attach_table(table)
-    acq = ctrl.acquisition
-    inner = acq.inner if isinstance(acq, EpsilonGreedyPolicy) else acq
-    tabulated = table is not None and any(inner is a for a in tabulated_acquisitions(ctrl))
+    tabulated = table is not None and serves_exploration(ctrl)
     # An exploratory acquisition the table does not hold (Thompson sampling, information-
     # directed) decides directly with or without it: its direct timing above is its cost.
     res["act_table"] = _time_decisions(ctrl, "act", n_table, 4) if tabulated else None

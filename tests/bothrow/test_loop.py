@@ -457,6 +457,23 @@ def test_sync_refits_skip_tables_a_model_would_not_use_and_are_timed(store):
     assert ctrl.table is not None and ctrl.table.model is ctrl.model
 
 
+@pytest.mark.parametrize(("preset", "tabulated"), [("gp-ts", False), ("gp-ucb", True)])
+def test_the_loop_tabulates_only_what_its_throws_would_look_up(store, preset, tabulated):
+    # The loop throws `act` alone: Thompson sampling draws afresh at every throw, so a table
+    # (the greedy choice only) would serve none of them and is not built; UCB's is.
+    from bothrow.table import serves_exploration
+
+    ctrl = Controller.preset(preset, seed=13, refit_every=60, max_inducing=16)
+    assert serves_exploration(ctrl) is tabulated
+    rng = np.random.default_rng(13)
+    for _ in range(8):
+        ctrl.observe(float(rng.uniform(-0.2, 0.2)), ctrl.space.action.sample(rng), 1)
+    ctrl.observe(0.0, [0.08, 0.07, 0.06], 0)
+    stats = run(ProjectileCell(seed=13), ctrl, store, throws=1, background=False, table_size=5)
+    assert stats.refits == 1 and ctrl.model.is_fitted
+    assert (ctrl.table is not None) is tabulated
+
+
 class DetectingCell:
     """A projectile cell that reports how long its (simulated) camera took to decide."""
 

@@ -152,7 +152,8 @@ def test_the_page_follows_a_simulated_run(browser: Any, loop_thread: Any, tmp_pa
         _assert_matches_store(page.evaluate(READ_PAGE), store, lt.run_id, 50, live=True)
         lt.join()
         _wait(page, f"Number(document.body.dataset.lastSeq) >= {n}")
-        _wait(page, "document.getElementById('esr').dataset.value !== ''")
+        # The mapper refits after the last throw; on a slow machine that map lands seconds later.
+        _wait(page, f"document.getElementById('esr-band').textContent.includes('(to #{n})')")
         page.wait_for_timeout(1500)  # one more poll: the figures of the final state
         _wait(page, FIGURES_LOADED)
         seen = page.evaluate(READ_PAGE)

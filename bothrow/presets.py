@@ -295,7 +295,7 @@ def _physics(space: Space, seed: Any, cell: Any = None, **options: Any) -> Succe
     return PhysicsGP(space, seed=int(np.random.default_rng(seed).integers(2**31)), **options)
 
 
-_GP_OPTIONS = ("max_inducing", "kernel", "maxiter", "warm_maxiter", "batch_size")
+_GP_OPTIONS = ("max_inducing", "kernel", "maxiter", "warm_maxiter", "batch_size", "exact_steps")
 _MLP_OPTIONS = ("hidden", "learning_rate", "alpha", "max_epochs", "tol", "n_iter_no_change")
 register_part(MODELS, "mlp", Part(_mlp, (*_MLP_OPTIONS, "batch_size"), "the paper's MLP"))
 register_part(MODELS, "gp", Part(_gp, _GP_OPTIONS, "variational GP classifier (probit)"))

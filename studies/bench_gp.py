@@ -137,20 +137,40 @@ def _greedy_esr(ctrl: object, seed: int = 5) -> float:
     return float(np.mean(cell.success_probability(S, A)))
 
 
-def _model_options(batch_size: int | None) -> dict[str, Any]:
-    """Preset options for a minibatch size (None: the preset's default)."""
-    return {} if batch_size is None else {"batch_size": batch_size}
+def _model_options(batch_size: int | None, exact_steps: int | None = None) -> dict[str, Any]:
+    """Preset options for a minibatch size and exact ``q(u)`` steps (None: the defaults)."""
+    options: dict[str, Any] = {} if batch_size is None else {"batch_size": batch_size}
+    return options if exact_steps is None else options | {"exact_steps": exact_steps}
+
+
+def _variants(
+    batches: Sequence[int | None], exact: Sequence[int] | None
+) -> list[tuple[int | None, int | None]]:
+    """Every (minibatch, exact steps) pair to compare; exact steps only beside a minibatch."""
+    out: list[tuple[int | None, int | None]] = []
+    for batch in batches:
+        if exact is None or not batch:
+            out.append((batch, None))
+        else:
+            out.extend((batch, k) for k in exact)
+    return out
 
 
 def bench_window(
-    sizes: Sequence[int], full_max: int, preset: str = "gp", batch_size: int | None = None
+    sizes: Sequence[int],
+    full_max: int,
+    preset: str = "gp",
+    batch_size: int | None = None,
+    exact_steps: int | None = None,
 ) -> None:
     """Refit time and greedy ESR against the log's length, windowed and on every throw."""
     from bothrow import Controller
 
     print(
         f"Refit on a growing log ({preset} preset, batch_size "
-        f"{'default' if batch_size is None else batch_size}; synthetic line log, 80% exploiting)"
+        f"{'default' if batch_size is None else batch_size}, exact_steps "
+        f"{'default' if exact_steps is None else exact_steps}; synthetic line log, 80% "
+        "exploiting)"
     )
     print(
         f"{'throws':>8} {'window':>7} {'trained':>8} {'batch':>6} {'cold s':>7} {'refit s':>8} "
@@ -162,7 +182,7 @@ def bench_window(
             if full and n > full_max:
                 continue
             options: dict[str, Any] = {"max_data": 0} if full else {}
-            options |= _model_options(batch_size)
+            options |= _model_options(batch_size, exact_steps)
             ctrl = Controller.preset(preset, seed=0, refit_every=0, **options)
             for i in range(n):
                 ctrl.observe(S[i], A[i], int(y[i]))
@@ -184,7 +204,9 @@ def bench_window(
             )
 
 
-def profile_refit(n: int, preset: str = "gp", batch_size: int | None = None) -> None:
+def profile_refit(
+    n: int, preset: str = "gp", batch_size: int | None = None, exact_steps: int | None = None
+) -> None:
     """Profile one steady refit (warm-started, one more throw) on ``n`` throws of the line log.
 
     The model starts from a 40-iteration fit on ``n - 1`` throws (a full cold fit costs
@@ -199,7 +221,7 @@ def profile_refit(n: int, preset: str = "gp", batch_size: int | None = None) -> 
 
     S, A, y = _line_log(n)
     ctrl = Controller.preset(
-        preset, seed=0, refit_every=0, max_data=0, **_model_options(batch_size)
+        preset, seed=0, refit_every=0, max_data=0, **_model_options(batch_size, exact_steps)
     )
     for i in range(n):
         ctrl.observe(S[i], A[i], int(y[i]))
@@ -218,7 +240,10 @@ def profile_refit(n: int, preset: str = "gp", batch_size: int | None = None) -> 
 
 
 def chain_refits(
-    refits: int, batch_sizes: Sequence[int], n: int = 4096, preset: str = "gp"
+    refits: int,
+    variants: Sequence[tuple[int | None, int | None]],
+    n: int = 4096,
+    preset: str = "gp",
 ) -> None:
     """Steady refits one throw at a time at the window's size, with each minibatch size.
 
@@ -227,16 +252,19 @@ def chain_refits(
     observes the next throw and refits, ``refits`` times, so the window slides. After every 10
     refits it prints the greedy ESR at 50 contexts (the ``--window`` figure) and how far each
     chain's ``P(success)`` at 2,000 random points of the joint cube is from the first chain's
-    (the mean and the largest absolute difference). The first batch size is the reference
-    (0: every throw).
+    (the mean and the largest absolute difference). Each variant is a minibatch size and the
+    exact ``q(u)`` steps after it (None: the default); the first is the reference (batch 0:
+    every throw).
     """
     from bothrow import Controller
     from bothrow.models import GPClassifier
 
     S, A, y = _line_log(n + refits)
     chains = []
-    for batch in batch_sizes:
-        ctrl = Controller.preset(preset, seed=0, refit_every=0, max_data=n, batch_size=batch)
+    for batch, exact in variants:
+        ctrl = Controller.preset(
+            preset, seed=0, refit_every=0, max_data=n, **_model_options(batch, exact)
+        )
         for i in range(n):
             ctrl.observe(S[i], A[i], int(y[i]))
         chains.append(ctrl)
@@ -246,10 +274,12 @@ def chain_refits(
     options = model.options()
     probe = torch.rand(2000, X.shape[1], generator=torch.Generator().manual_seed(3))
     probe = probe.double()
-    for batch, ctrl in zip(batch_sizes, chains, strict=True):
-        start = GPClassifier(model.dim, **{**options, "maxiter": 40, "batch_size": batch})
+    for (batch, exact), ctrl in zip(variants, chains, strict=True):
+        start = GPClassifier(
+            model.dim, **{**options, "maxiter": 40, **_model_options(batch, exact)}
+        )
         ctrl.install(start.fitted(X, Y))
-    print(f"Chains of steady refits on {n} throws ({preset}; batch sizes {list(batch_sizes)})")
+    print(f"Chains of steady refits on {n} throws ({preset}; (batch, exact steps) {variants})")
     seconds = [0.0] * len(chains)
     for r in range(1, refits + 1):
         for j, ctrl in enumerate(chains):
@@ -260,10 +290,11 @@ def chain_refits(
         if r % 10 and r != refits:
             continue
         ref = chains[0].model.probability(probe).detach()
-        for batch, ctrl, cpu in zip(batch_sizes, chains, seconds, strict=True):
+        for (batch, exact), ctrl, cpu in zip(variants, chains, seconds, strict=True):
             gap = (ctrl.model.probability(probe).detach() - ref).abs()
+            label = f"{batch}" if exact is None else f"{batch}+{exact}"
             print(
-                f"refits {r:>4} batch {batch:>5}: ESR {_greedy_esr(ctrl):.4f}, "
+                f"refits {r:>4} batch {label:>7}: ESR {_greedy_esr(ctrl):.4f}, "
                 f"|dP| mean {float(gap.mean()):.4f} max {float(gap.max()):.4f}, "
                 f"{cpu / r:.3f} s CPU a refit",
                 flush=True,
@@ -277,6 +308,7 @@ def esr_with_window(
     refit_every: int = 25,
     preset: str = "gp",
     batch_size: int | None = None,
+    exact_steps: int | None = None,
 ) -> list[tuple[int, float]]:
     """Greedy ESR of a learning run on the projectile cell, training window ``max_data``.
 
@@ -297,7 +329,7 @@ def esr_with_window(
         seed=seed,
         refit_every=refit_every,
         max_data=max_data,
-        **_model_options(batch_size),
+        **_model_options(batch_size, exact_steps),
     )
     ctx_rng = np.random.default_rng([seed, 1])
     score_rng = np.random.default_rng([seed, 11])
@@ -309,7 +341,9 @@ def esr_with_window(
         if i % 250 == 0 or i == throws:
             esr = true_esr(cell, S_eval, ctrl.best_many(S_eval, rng=score_rng), seed)
             curve.append((i, esr))
-            batch = "default" if batch_size is None else batch_size
+            batch = "default" if batch_size is None else str(batch_size)
+            if exact_steps is not None:
+                batch += f"+{exact_steps}"
             print(
                 f"max_data {max_data or 'all':>5} batch_size {batch:>7} seed {seed} "
                 f"throws {i:>5} ESR {esr:.4f}",
@@ -431,6 +465,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         "if not given)",
     )
     parser.add_argument(
+        "--exact-steps",
+        type=int,
+        nargs="+",
+        default=None,
+        help="natural-gradient steps of q(u) on every throw after a minibatch refit "
+        "(exact_steps), each in turn beside each nonzero --batch-size (the default if not given)",
+    )
+    parser.add_argument(
         "--chain",
         type=int,
         default=0,
@@ -448,21 +490,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     batches: list[int | None] = [None] if args.batch_size is None else list(args.batch_size)
+    variants = _variants(batches, args.exact_steps)
     if args.hash_actions:
         for batch in batches:
             hash_actions(args.hash_actions, args.hash_throws, batch)
         return 0
     if args.chain:
-        chain_refits(args.chain, [0, 1024] if args.batch_size is None else args.batch_size)
+        chain_refits(
+            args.chain,
+            _variants([0, 1024], args.exact_steps) if args.batch_size is None else variants,
+        )
         return 0
     if args.profile_refit:
-        for batch in batches:
-            profile_refit(args.profile_refit, batch_size=batch)
+        for batch, exact in variants:
+            profile_refit(args.profile_refit, batch_size=batch, exact_steps=exact)
         return 0
     if args.esr_window:
         for seed in range(args.first_seed, args.first_seed + args.esr_seeds):
             for max_data in args.esr_window:
-                for batch in batches:
+                for batch, exact in variants:
                     esr_with_window(
                         max_data,
                         args.esr_throws,
@@ -470,11 +516,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                         args.esr_refit_every,
                         args.preset,
                         batch_size=batch,
+                        exact_steps=exact,
                     )
         return 0
     if args.window:
-        for batch in batches:
-            bench_window(args.window_sizes, args.full_max, args.preset, batch_size=batch)
+        for batch, exact in variants:
+            bench_window(args.window_sizes, args.full_max, args.preset, batch, exact)
         return 0
     for m in args.inducing:
         bench_fits(args.sizes, m)

@@ -27,8 +27,12 @@ Cost control, because the sequential protocol refits after every throw:
   the training set. A fresh
   minibatch is drawn every ``warm_maxiter`` steps (a refit after ``k`` new throws runs ``k``
   such rounds), so over a run every throw is trained on. A fit from the prior uses every
-  throw. The minibatch posterior is an estimate of the exact one (docs/online.md, "A year of
-  throws", measures how far it is).
+  throw. The minibatch posterior is an estimate of the exact one; with ``exact_steps``, the
+  minibatch rounds are followed by natural-gradient steps of ``q(u)`` on every throw with the
+  hyper-parameters held (no gradient through the kernel, so a few times cheaper than an
+  evaluation of the full ELBO's gradient), which bring the posterior back to the one the
+  hyper-parameters imply for the whole training set (docs/online.md, "A year of throws",
+  measures how far each is from a refit on every throw).
 
 The success probability averages the probit over the latent marginal:
 ``P(r = 1) = Phi(mu / sqrt(1 + sigma^2))``.
@@ -93,6 +97,8 @@ LENGTHSCALE_PRIOR = (3.0, 6.0)
 #: 2-core machine) but lowered the greedy ESR of scaled-down learning runs (docs/online.md, "A
 #: year of throws"), so it is an option until a learning run at the default sizes shows no loss.
 DEFAULT_BATCH_SIZE = 0
+#: Natural-gradient steps of ``q(u)`` on every throw after a minibatch refit (``exact_steps``).
+DEFAULT_EXACT_STEPS = 0
 
 
 @dataclass(frozen=True)
@@ -208,6 +214,9 @@ class GPClassifier(ApproximateGPyTorchModel, SuccessModel):
         batch_size: Throws in the minibatch of a warm-started refit on more than this many
             (0, the default: every throw, always). Up to ``batch_size`` throws every fit is
             exact in the data term, so a shorter run is not changed by it.
+        exact_steps: After a refit on minibatches, natural-gradient steps of ``q(u)`` on every
+            throw with the hyper-parameters held (:func:`_exact_q_steps`; 0: none), so the
+            posterior the decisions use is fitted to the whole training set.
 
     Example:
         >>> import torch
@@ -232,6 +241,7 @@ class GPClassifier(ApproximateGPyTorchModel, SuccessModel):
         maxiter: int = 200,
         warm_maxiter: int = 10,
         batch_size: int = DEFAULT_BATCH_SIZE,
+        exact_steps: int = DEFAULT_EXACT_STEPS,
         _gp: _LatentGP | None = None,
     ) -> None:
         if int(dim) < 1:
@@ -244,6 +254,8 @@ class GPClassifier(ApproximateGPyTorchModel, SuccessModel):
             raise InvalidInput(f"batch_size={batch_size!r} must be an integer >= 0 (0: all throws)")
         if 0 < int(batch_size) < 2:
             raise InvalidInput(f"batch_size={batch_size!r} must be 0 or at least 2")
+        if isinstance(exact_steps, bool) or int(exact_steps) != exact_steps or exact_steps < 0:
+            raise InvalidInput(f"exact_steps={exact_steps!r} must be an integer >= 0")
         gp = (
             _gp
             if _gp is not None
@@ -256,6 +268,7 @@ class GPClassifier(ApproximateGPyTorchModel, SuccessModel):
         self.maxiter = int(maxiter)
         self.warm_maxiter = int(warm_maxiter)
         self.batch_size = int(batch_size)
+        self.exact_steps = int(exact_steps)
         self._fitted = _gp is not None
         self._n_at_selection = 0
         #: Training inputs (``n x d``), for botorch's pathwise samplers.
@@ -408,6 +421,12 @@ class GPClassifier(ApproximateGPyTorchModel, SuccessModel):
                     mll, closure=closure, options={"maxiter": iterations, "ftol": 1e-9}
                 )
                 steps += int(result.step)
+        exact: dict[str, Any] = {}
+        if self.exact_steps and any(batch is not None for _, batch in plan):
+            offset = new.prior_mean(X)
+            exact = _exact_q_steps(
+                gp, X, y, None if offset is None else offset.detach(), self.exact_steps
+            )
         mll.eval()
         for w in caught:
             log.debug("GP fit on %d throws: %s", X.shape[0], w.message)
@@ -425,7 +444,7 @@ class GPClassifier(ApproximateGPyTorchModel, SuccessModel):
             "rounds": len(plan),
             "loss": float(result.fval),
             "seconds": time.perf_counter() - start,
-        }
+        } | exact
         return new
 
     def options(self) -> dict[str, Any]:
@@ -436,6 +455,7 @@ class GPClassifier(ApproximateGPyTorchModel, SuccessModel):
             "maxiter": self.maxiter,
             "warm_maxiter": self.warm_maxiter,
             "batch_size": self.batch_size,
+            "exact_steps": self.exact_steps,
         }
 
     #: :meth:`restarted` with ``transfer`` takes this model's posterior as the prior mean.
@@ -1033,6 +1053,98 @@ def _elbo(
     kl = 0.5 * ((Lq * Lq).sum() + (m * m).sum() - M - torch.log(Lq.diagonal() ** 2).sum())
     log_prior = gp.priors.log_prior(ls, os_, c)
     return (loglik - kl + log_prior) / (X.shape[0] if n_data is None else n_data)
+
+
+def _expected_loglik(mean: Tensor, var: Tensor, sign: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    """``sum_i E[log Phi(sign_i f_i)]`` for ``f_i ~ N(mean_i, var_i)``, and its gradients.
+
+    The Gauss-Hermite expectation of :func:`_elbo`; returns the sum and its derivatives in
+    each ``mean_i`` and each ``var_i``.
+    """
+    with torch.enable_grad():
+        mean = mean.detach().requires_grad_(True)
+        var = var.detach().requires_grad_(True)
+        f = mean.unsqueeze(-1) + math.sqrt(2.0) * var.sqrt().unsqueeze(-1) * _GH_X
+        total = (torch.special.log_ndtr(sign.unsqueeze(-1) * f) @ _GH_W).sum() / math.sqrt(math.pi)
+        g_mean, g_var = torch.autograd.grad(total, (mean, var))
+    return total.detach(), g_mean, g_var
+
+
+@torch.no_grad()
+def _exact_q_steps(
+    gp: _LatentGP, X: Tensor, y: Tensor, offset: Tensor | None, steps: int
+) -> dict[str, Any]:
+    r"""Natural-gradient steps of the whitened ``q(v) = N(m, S)`` on every throw, in place.
+
+    The kernel's hyper-parameters and the constant are held, so each throw's latent is
+    ``f_i = c + o_i + a_i^T v`` plus independent noise of variance ``k_ii - a_i^T a_i``,
+    ``a_i = L^-1 K(Z, x_i)``, and the ELBO is a function of ``(m, S)`` alone. With ``g_i`` and
+    ``h_i`` its data term's derivatives in the marginal mean and variance of ``f_i``, the
+    natural-gradient step of size 1 (Khan & Lin 2017; Salimbeni et al. 2018) is
+
+    .. math:: S^{-1} \leftarrow I + \sum_i (-2 h_i)\, a_i a_i^T, \qquad
+        m \leftarrow m + S\,\big(\textstyle\sum_i g_i a_i - m\big),
+
+    a Newton step with the expected curvature (``h_i <= 0``: the probit's log is concave). A
+    step that lowers the ELBO is halved in the natural parameters (twice at most), else the
+    steps stop. Each step costs two ``M x M x n`` products: no gradient of the kernel.
+
+    Returns:
+        ``exact_steps`` (the steps taken) and ``exact_gain`` (the ELBO's rise, per throw).
+    """
+    strategy = gp.variational_strategy
+    Z = strategy.inducing_points
+    M = Z.shape[0]
+    kern = _kernel_fn(gp)
+    ls = gp.covar_module.base_kernel.lengthscale
+    os_ = gp.covar_module.outputscale
+    eye = torch.eye(M, dtype=Z.dtype)
+    L = torch.linalg.cholesky(kern(Z, Z, ls, os_) + strategy.jitter_val * eye)
+    A = torch.linalg.solve_triangular(L, kern(Z, X, ls, os_), upper=False)  # M x n
+    rest = os_ - (A * A).sum(0)
+    base = gp.mean_module.constant + (0.0 if offset is None else offset)
+    sign = 2.0 * y - 1.0
+    dist = strategy._variational_distribution
+
+    def evaluate(m: Tensor, Lq: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        B = Lq.mT @ A
+        var = (rest + (B * B).sum(0)).clamp_min(1e-10)
+        total, g, h = _expected_loglik(base + A.mT @ m, var, sign)
+        kl = 0.5 * ((Lq * Lq).sum() + (m * m).sum() - M - torch.log(Lq.diagonal() ** 2).sum())
+        return total - kl, g, h
+
+    m = dist.variational_mean.detach().clone()
+    Lq = dist.chol_variational_covar.detach().tril()
+    value, g, h = evaluate(m, Lq)
+    first, taken = value, 0
+    for _ in range(int(steps)):
+        lam = eye + (A * (-2.0 * h).clamp_min(0.0)) @ A.mT
+        R = torch.linalg.cholesky(0.5 * (lam + lam.mT))
+        eta = lam @ m + (A @ g - m)  # the full step's lam @ m_new
+        lam_old = torch.cholesky_inverse(Lq)
+        accepted = False
+        for rho in (1.0, 0.5, 0.25):
+            if rho == 1.0:
+                R_r, eta_r = R, eta
+            else:
+                lam_r = (1.0 - rho) * lam_old + rho * lam
+                R_r = torch.linalg.cholesky(0.5 * (lam_r + lam_r.mT))
+                eta_r = (1.0 - rho) * (lam_old @ m) + rho * eta
+            m_new = torch.cholesky_solve(eta_r.unsqueeze(-1), R_r).squeeze(-1)
+            S_new = torch.cholesky_inverse(R_r)
+            Lq_new, info = torch.linalg.cholesky_ex(0.5 * (S_new + S_new.mT))
+            if int(info) != 0:
+                continue
+            v_new, g_new, h_new = evaluate(m_new, Lq_new)
+            if bool(torch.isfinite(v_new)) and v_new >= value:
+                m, Lq, value, g, h, accepted = m_new, Lq_new, v_new, g_new, h_new, True
+                break
+        if not accepted:
+            break
+        taken += 1
+    dist.variational_mean.copy_(m)
+    dist.chol_variational_covar.copy_(Lq)
+    return {"exact_steps": taken, "exact_gain": float(value - first) / max(int(X.shape[0]), 1)}
 
 
 @torch.no_grad()

@@ -537,6 +537,68 @@ def test_minibatch_refits_keep_learning_the_boundary():
     assert accuracy > 0.9
 
 
+def test_exact_q_steps_climb_to_the_variational_optimum_with_the_kernel_held():
+    import copy
+
+    from bothrow.models.gp import _elbo, _exact_q_steps, _predictive_cache
+
+    X, y = _boundary_data(80, seed=4)
+    model = GPClassifier(dim=2, maxiter=400).fitted(X, y, seed=0)
+    gp = copy.deepcopy(model.model)
+    dist = gp.variational_strategy._variational_distribution
+    M = dist.variational_mean.shape[0]
+    with torch.no_grad():
+        dist.variational_mean.zero_()  # q(u) back to the prior, the kernel kept
+        dist.chol_variational_covar.copy_(torch.eye(M, dtype=torch.float64))
+        values = [float(_elbo(gp, X, y))]
+    for _ in range(8):
+        info = _exact_q_steps(gp, X, y, None, 1)
+        assert info["exact_steps"] == 1 and info["exact_gain"] >= 0.0
+        with torch.no_grad():
+            values.append(float(_elbo(gp, X, y)))
+    assert all(b >= a for a, b in zip(values, values[1:], strict=False))
+    # The optimum of q(u) for the fitted kernel: the fit's own ELBO and posterior, near enough.
+    with torch.no_grad():
+        fitted_value = float(_elbo(model.model, X, y))
+    assert values[-1] == pytest.approx(fitted_value, abs=2e-3)
+    again = copy.copy(model)
+    again._cache = _predictive_cache(gp)
+    grid = _boundary_data(500, seed=5)[0]
+    gap = (again.probability(grid) - model.probability(grid)).abs()
+    assert float(gap.max()) < 0.02
+
+
+def test_exact_steps_bring_a_minibatch_refit_to_the_refit_on_every_throw():
+    X, y = _boundary_data(301, seed=6)
+    start = {"maxiter": 200}
+    base = GPClassifier(dim=2, **start).fitted(X[:300], y[:300], seed=0)
+    probe = _boundary_data(2000, seed=7)[0]
+
+    def refit(**options: int) -> GPClassifier:
+        first = GPClassifier(dim=2, _gp=base.model, **start, **options)
+        first.train_inputs = base.train_inputs
+        return first.fitted(X, y, seed=1)
+
+    exact = refit(batch_size=0)
+    noisy = refit(batch_size=32, exact_steps=0)
+    fixed = refit(batch_size=32, exact_steps=2)
+    assert noisy.fit_info["batch"] == fixed.fit_info["batch"] == 32
+    assert "exact_steps" not in noisy.fit_info and fixed.fit_info["exact_steps"] >= 1
+    gap_noisy = float((noisy.probability(probe) - exact.probability(probe)).abs().mean())
+    gap_fixed = float((fixed.probability(probe) - exact.probability(probe)).abs().mean())
+    assert gap_fixed < 0.5 * gap_noisy
+    # Without a minibatch (up to batch_size throws) the steps never run: the same fit.
+    small = refit(batch_size=400, exact_steps=2)
+    assert "exact_steps" not in small.fit_info
+    assert torch.equal(small.probability(probe), exact.probability(probe))
+
+
+def test_bad_exact_steps_are_rejected():
+    for bad in (-1, 1.5, True):
+        with pytest.raises(InvalidInput, match="exact_steps"):
+            GPClassifier(dim=2, exact_steps=bad)
+
+
 def test_bad_batch_sizes_are_rejected():
     for bad in (-1, 1, 2.5, True):
         with pytest.raises(InvalidInput, match="batch_size"):

@@ -55,7 +55,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Any, TypeGuard, cast
 
 import numpy as np
 
@@ -247,17 +247,18 @@ class BernoulliCusum:
         return detection
 
 
-def _is_bank(odds_ratio: Any) -> bool:
+def _is_bank(odds_ratio: Any) -> TypeGuard[Sequence[Any]]:
+    """Whether ``odds_ratio`` names several alternatives (a bank), not one."""
     return isinstance(odds_ratio, Sequence) and not isinstance(odds_ratio, str)
 
 
 def _odds_ratios(odds_ratio: float | Sequence[float]) -> tuple[float, ...]:
     """The alternatives of a test or bank, each checked to lie in (0, 1)."""
-    if isinstance(odds_ratio, Sequence) and not isinstance(odds_ratio, str):
+    if _is_bank(odds_ratio):
         if len(odds_ratio) == 0:
             raise InvalidInput("odds_ratio=() names no alternative")
         return tuple(_check("odds_ratio", r, 0.0, 1.0) for r in odds_ratio)
-    return (_check("odds_ratio", odds_ratio, 0.0, 1.0),)
+    return (_check("odds_ratio", cast(float, odds_ratio), 0.0, 1.0),)
 
 
 def false_alarm_rate(

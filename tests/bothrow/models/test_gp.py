@@ -617,6 +617,8 @@ def test_presets_take_batch_size_and_refits_keep_it():
         ctrl.observe(s, ctrl.space.action.sample(rng), int(rng.random() < 0.5))
     assert ctrl.model.batch_size == 16 and ctrl.model.fit_info["batch"] == 16
     assert Controller.preset("gp-phys", seed=0, batch_size=32).model.batch_size == 32
+    assert Controller.preset("gp", seed=0, exact_steps=3).model.exact_steps == 3
+    assert Controller.preset("gp-phys:exact_steps=1", seed=0).model.exact_steps == 1
 
 
 def test_a_minibatch_refit_after_k_new_throws_runs_k_rounds_of_warm_maxiter_steps():

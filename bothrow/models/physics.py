@@ -120,6 +120,32 @@ def _antiderivative_cdf(u: Tensor) -> Tensor:
     return lo * normal_cdf(c) + torch.exp(-0.5 * c * c) / math.sqrt(2.0 * math.pi)
 
 
+def _dropped_rows(old: tuple[Tensor, ...], new: tuple[Tensor, ...]) -> int | None:
+    """How many of the old data's first rows the new data dropped, keeping the rest as a prefix.
+
+    ``old`` and ``new`` are ``(X, y, side)``. 0: the new data extend the old; ``k``: they are
+    the old data less their first ``k`` rows, then new rows (a training window that slid);
+    None: neither, or a slide that would score more outcomes than re-scoring all of them.
+    """
+    n_old, n = old[0].shape[0], new[0].shape[0]
+
+    def prefix(k: int) -> bool:
+        kept = n_old - k
+        return kept <= n and all(
+            torch.equal(o[k:], t[:kept]) for o, t in zip(old, new, strict=True)
+        )
+
+    if n_old == 0 or prefix(0):
+        return 0
+    if n == 0:
+        return None
+    for k in torch.nonzero((old[0] == new[0][0]).all(-1)).flatten().tolist():
+        # The k dropped rows and the n - (n_old - k) added ones are fewer than all n to score.
+        if 0 < k and 2 * k < n_old and prefix(k):
+            return int(k)
+    return None
+
+
 def _systematic(weights: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
     """Indices of ``n`` systematic-resampling draws from normalised ``weights``."""
     positions = (rng.random() + np.arange(n)) / n
@@ -335,8 +361,10 @@ class LandingPosterior:
         """The posterior given every outcome ``(X, y, side)``, from this one (not changed).
 
         When the data extend the data this posterior has seen, only the new outcomes are
-        scored; otherwise every particle is re-scored on all of them (importance weights
-        ``p(D_new | theta) / p(D_old | theta)`` keep the update exact).
+        scored; when they are a training window that slid (the oldest outcomes dropped, new
+        ones added), the dropped outcomes' log likelihoods are taken off and the new ones'
+        added; otherwise every particle is re-scored on all of them (importance weights
+        ``p(D_new | theta) / p(D_old | theta)`` keep the update exact in every case).
 
         Args:
             X: Throws in the unit cube, ``n x d``.
@@ -348,15 +376,14 @@ class LandingPosterior:
         new = object.__new__(LandingPosterior)
         new.__dict__.update(self.__dict__)
         old = self._data
-        n_old = 0 if old is None else old[0].shape[0]
-        if old is not None and n_old <= X.shape[0] and torch.equal(X[:n_old], old[0]):
-            if torch.equal(y[:n_old], old[1]) and torch.equal(side[:n_old], old[2]):
-                delta = self.loglik_of(self.U, X[n_old:], y[n_old:], side[n_old:])
-                loglik = self.loglik + delta
-            else:
-                loglik = self.loglik_of(self.U, X, y, side)
-        else:
+        dropped = None if old is None else _dropped_rows(old, (X, y, side))
+        if old is None or dropped is None:
             loglik = self.loglik_of(self.U, X, y, side)
+        else:
+            kept = old[0].shape[0] - dropped
+            loglik = self.loglik + self.loglik_of(self.U, X[kept:], y[kept:], side[kept:])
+            if dropped:
+                loglik = loglik - self.loglik_of(self.U, *(t[:dropped] for t in old))
         logw = self.logw + (loglik - self.loglik)
         # Z(D) / Z(D_old) = E over the old posterior of p(D | theta) / p(D_old | theta): the
         # new data's evidence, for an extension (the usual SMC increment) as for any other data.

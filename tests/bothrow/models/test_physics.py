@@ -160,6 +160,40 @@ def test_updates_are_exact_whether_incremental_or_not():
     assert a._data[0].shape[0] == 10
 
 
+def test_a_sliding_window_is_scored_as_the_window_itself(monkeypatch):
+    from bothrow.models.physics import _dropped_rows
+
+    X, y, side, _ = _own_family_data(60, seed=5, sides=True)
+    post = LandingPosterior(paper_cell(), paper_space(), sides=True, moves=0, seed=0)
+    rng = np.random.default_rng(0)
+    post = post.updated(X[:30], y[:30], side[:30], rng)
+    scored: list[int] = []
+    score = LandingPosterior.loglik_of
+
+    def counted(self, U, X, y, side):
+        scored.append(int(X.shape[0]))
+        return score(self, U, X, y, side)
+
+    monkeypatch.setattr(LandingPosterior, "loglik_of", counted)
+    # The window of 30 slides by 1, by 5 (a backlog), then by 1 again: the oldest rows out,
+    # new ones in. Only those are scored, and every particle's log likelihood is that of the
+    # window it has seen.
+    for lo, rows in ((1, 2), (6, 10), (7, 2)):
+        scored.clear()
+        post = post.updated(X[lo : lo + 30], y[lo : lo + 30], side[lo : lo + 30], rng)
+        assert sum(scored) == rows
+        full = score(post, post.U, X[lo : lo + 30], y[lo : lo + 30], side[lo : lo + 30])
+        torch.testing.assert_close(post.loglik, full, rtol=1e-9, atol=1e-7)
+    old = (X[:30], y[:30], side[:30])
+    assert _dropped_rows(old, (X[:40], y[:40], side[:40])) == 0  # extended
+    assert _dropped_rows(old, (X[3:33], y[3:33], side[3:33])) == 3  # slid by 3
+    assert _dropped_rows(old, (X[20:50], y[20:50], side[20:50])) is None  # most of it gone
+    flipped = y[3:33].clone()
+    flipped[0] = 1.0 - flipped[0]
+    assert _dropped_rows(old, (X[3:33], flipped, side[3:33])) is None  # an outcome changed
+    assert _dropped_rows(old, (X[40:60], y[40:60], side[40:60])) is None  # other throws
+
+
 def test_evidence_is_the_marginal_likelihood_under_the_prior_particles():
     X, y, side, _ = _own_family_data(12, seed=2, sides=True)
     post = LandingPosterior(paper_cell(), paper_space(), sides=True, particles=256, seed=0)

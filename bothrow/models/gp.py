@@ -19,7 +19,7 @@ Cost control, because the sequential protocol refits after every throw:
 * every fit is warm-started: hyper-parameters are copied and ``q(u)`` is initialised to the
   previous posterior's marginal at the new inducing points (exact when the new points contain
   the old ones), so a refit needs only a few iterations;
-* with ``batch_size`` set (off by default) and a training set of more than that many throws,
+* with ``batch_size`` set (1,024 by default) and a training set of more than that many throws,
   a warm-started refit estimates the ELBO's data term on a minibatch of ``batch_size`` of them
   (Hensman et al. 2013): the outcomes added since the model it starts from (up to half the
   batch) and a seeded uniform sample of the others, each weighted by its stratum's size over
@@ -92,13 +92,15 @@ log = logging.getLogger(__name__)
 
 #: Gamma(concentration, rate) prior on each lengthscale in the unit cube (mode 1/3, mean 1/2).
 LENGTHSCALE_PRIOR = (3.0, 6.0)
-#: Throws in the minibatch of a warm refit on a larger training set (``batch_size``): 0, every
-#: throw. 1,024 makes a steady refit at a 4,096-throw window about 3x cheaper (under 1 s on a
-#: 2-core machine) but lowered the greedy ESR of scaled-down learning runs (docs/online.md, "A
-#: year of throws"), so it is an option until a learning run at the default sizes shows no loss.
-DEFAULT_BATCH_SIZE = 0
+#: Throws in the minibatch of a warm refit on a larger training set (``batch_size``; 0: every
+#: throw). 1,024 makes a steady refit at the 4,096-throw window about 2x cheaper (under 1 s on a
+#: 2-core machine) and leaves every fit on up to 1,024 throws as it was, bit for bit.
+DEFAULT_BATCH_SIZE = 1024
 #: Natural-gradient steps of ``q(u)`` on every throw after a minibatch refit (``exact_steps``).
-DEFAULT_EXACT_STEPS = 0
+#: Without them the minibatch lowered the greedy ESR of scaled-down learning runs; with two, its
+#: posterior is within 0.004 of a refit on every throw on average, and the runs lost no ESR
+#: (docs/online.md, "A year of throws").
+DEFAULT_EXACT_STEPS = 2
 
 
 @dataclass(frozen=True)
@@ -212,8 +214,9 @@ class GPClassifier(ApproximateGPyTorchModel, SuccessModel):
             ``warm_maxiter`` steps, one after ``k`` new throws up to ``k`` times as many, so
             the hyper-parameters get the same optimisation whatever the refit schedule.
         batch_size: Throws in the minibatch of a warm-started refit on more than this many
-            (0, the default: every throw, always). Up to ``batch_size`` throws every fit is
-            exact in the data term, so a shorter run is not changed by it.
+            (0: every throw, always; :data:`DEFAULT_BATCH_SIZE` by default). Up to
+            ``batch_size`` throws every fit is exact in the data term, so a shorter run is not
+            changed by it.
         exact_steps: After a refit on minibatches, natural-gradient steps of ``q(u)`` on every
             throw with the hyper-parameters held (:func:`_exact_q_steps`; 0: none), so the
             posterior the decisions use is fitted to the whole training set.

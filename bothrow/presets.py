@@ -152,7 +152,8 @@ class Preset:
             options: Options by name; each goes to the layer that takes it.
 
         Raises:
-            InvalidInput: For an option no layer takes, or a choice that is not offered.
+            InvalidInput: For an option no layer takes, a choice that is not offered, or a
+                value a part refuses (of the wrong kind, or out of its range).
         """
         left = dict(options or {})
         keys = {"policy": self.policy, "greedy": self.greedy}
@@ -181,9 +182,19 @@ class Preset:
                 f"unknown option(s) for preset {self.name!r}: {', '.join(sorted(left))} "
                 f"(it takes {', '.join(sorted(self.options()))})"
             )
-        model = model_part.build(space, seed, **model_options)
-        greedy = greedy_part.build(search, None)
-        policy = policy_part.build(search, greedy, **policy_options)
+        try:
+            model = model_part.build(space, seed, **model_options)
+            greedy = greedy_part.build(search, None)
+            policy = policy_part.build(search, greedy, **policy_options)
+        except InvalidInput:
+            raise
+        except (TypeError, ValueError) as exc:
+            # A value of the wrong kind (text where a number goes): name what was given.
+            given = ", ".join(f"{k}={v!r}" for k, v in sorted((options or {}).items()))
+            raise InvalidInput(
+                f"preset {self.name!r}: an option's value is not of the kind it takes ({exc}); "
+                f"given: {given or 'no options'}"
+            ) from exc
         return PresetParts(model, policy, greedy, controller)
 
 

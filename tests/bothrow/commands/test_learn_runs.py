@@ -234,6 +234,14 @@ def test_a_bad_preset_option_leaves_no_throw_log(tmp_path, capsys):
     assert main([*args, "--preset", "gp-phys:bogus=1", "--quiet"]) == 1
     assert "unknown option(s) for preset 'gp-phys': bogus" in capsys.readouterr().err
     assert list(tmp_path.iterdir()) == []
+    # Text where a number goes: an error naming the option and its value, no traceback.
+    for spec in ("gp:exact_steps=x", "gp-ucb:kappa=x", "paper:hidden=x"):
+        assert main([*args, "--preset", spec, "--quiet"]) == 1
+        err = capsys.readouterr().err
+        key = spec.split(":")[1].split("=")[0]
+        assert err.startswith("bothrow: error: preset ") and f"given: {key}='x'" in err
+        assert "Traceback" not in err
+        assert list(tmp_path.iterdir()) == []
 
 
 def test_a_failed_import_into_a_new_store_leaves_no_throw_log(tmp_path, capsys):

@@ -17,7 +17,7 @@ Example:
     >>> PRESETS["gp-ucb"].policy
     'ucb'
     >>> sorted(PRESETS["gp-ucb"].options())[:3]
-    ['batch_size', 'floor', 'initial_design']
+    ['batch_size', 'exact_steps', 'floor']
 """
 
 from __future__ import annotations

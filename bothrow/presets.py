@@ -311,7 +311,7 @@ _MLP_OPTIONS = ("hidden", "learning_rate", "alpha", "max_epochs", "tol", "n_iter
 register_part(MODELS, "mlp", Part(_mlp, (*_MLP_OPTIONS, "batch_size"), "the paper's MLP"))
 register_part(MODELS, "gp", Part(_gp, _GP_OPTIONS, "variational GP classifier (probit)"))
 _PHYSICS_OPTIONS: tuple[str, ...] = ("cell", "description", "particles", "predict_particles")
-_PHYSICS_OPTIONS += ("residual", "residual_scale", "doubt", "memory", "memory_throws")
+_PHYSICS_OPTIONS += ("residual", "residual_scale", "doubt", "memory", "memory_throws", "refresh")
 register_part(
     MODELS,
     "physics",

@@ -85,6 +85,17 @@ RESIDUAL_PRIORS = residual_priors(RESIDUAL_SCALE)
 MEMORY = 0.0
 #: The most recent old throws that account keeps.
 MEMORY_THROWS = 200
+#: What a change may have moved, one hypothesis each (:meth:`LandingPosterior.refreshed`): the
+#: bucket's walls, the release's timing, the move's limits (and, beside them, everything).
+REFRESH_GROUPS: tuple[tuple[str, ...], ...] = (
+    ("bucket_near", "bucket_far"),
+    ("release_latency", "release_spread"),
+    ("max_speed", "max_acceleration"),
+)
+#: How a detected change restarts the account of the cell (:meth:`PhysicsGP.restarted`):
+#: ``"prior"``, every unknown from its prior; ``"groups"``, a mixture of hypotheses each
+#: redrawing one group of :data:`REFRESH_GROUPS` and keeping the rest from the old posterior.
+REFRESH = "prior"
 
 _PROB_FLOOR = 1e-9
 #: Below this chance of a miss, its side is a coin flip (the share of short misses is 0.5).
@@ -180,6 +191,9 @@ class LandingPosterior:
     _base_loglik: Tensor | None = None
     #: The weight of each of them in the posterior (0: none kept).
     base_weight = 0.0
+    #: Per particle, the unknowns the Metropolis moves leave alone (``N x 6``; None: none),
+    #: set by :meth:`refreshed`: those a hypothesis about a change kept from the old cell.
+    _frozen: Tensor | None = None
 
     def __init__(
         self,
@@ -410,6 +424,9 @@ class LandingPosterior:
     def _resample_move(self, rng: np.random.Generator, info: dict[str, Any]) -> None:
         idx = torch.as_tensor(_systematic(np.exp(self.logw.numpy()), self.n_particles, rng))
         U, loglik = self.U[idx], self.loglik[idx]
+        if self._frozen is not None:
+            self._frozen = self._frozen[idx]
+        free = None if self._frozen is None else (~self._frozen).to(U.dtype)
         base = torch.zeros_like(loglik) if self._base_loglik is None else self._base_loglik[idx]
         lam = self.base_weight
         n, dim = U.shape
@@ -420,7 +437,7 @@ class LandingPosterior:
         for _ in range(self.moves):
             chol = torch.linalg.cholesky(scale**2 * cov)
             step = torch.as_tensor(rng.standard_normal((n, dim)), dtype=U.dtype) @ chol.mT
-            prop = U + step
+            prop = U + (step if free is None else step * free)
             inside = ((prop >= 0.0) & (prop <= 1.0)).all(-1)
             if self.doubted:
                 inside = inside & self.feasible(prop.clamp(0.0, 1.0))
@@ -444,6 +461,61 @@ class LandingPosterior:
         self.logw = torch.full((n,), -math.log(n), dtype=U.dtype)
         info["resampled"] = True
         info["acceptance"] = accepted / max(1, n * self.moves)
+
+    def refreshed(
+        self, rng: np.random.Generator, groups: tuple[tuple[str, ...], ...] = REFRESH_GROUPS
+    ) -> LandingPosterior:
+        """An account of a changed cell: each particle one hypothesis about what changed.
+
+        A change moves some of the cell's unknowns (a worn gripper the release, a moved bucket
+        its walls) and leaves the others. The particles are drawn from this posterior and
+        split evenly among the hypotheses ``groups`` and "everything changed": a particle of
+        hypothesis ``g`` draws the unknowns of ``g`` afresh from the prior and keeps the
+        others, which the Metropolis moves then leave alone (its account of them is the old
+        posterior's). The new cell's outcomes, added by :meth:`updated`, weigh the hypotheses
+        against each other as they weigh the particles: the joint target is the old
+        posterior of the kept unknowns times the prior of the redrawn ones, times the new
+        outcomes' likelihood, and the moves of the redrawn unknowns alone keep it.
+
+        Args:
+            rng: Source of the draws.
+            groups: Names of :data:`~bothrow.physics.THETA_NAMES`, one tuple per hypothesis.
+
+        Raises:
+            InvalidInput: For a name that is not one of the unknowns.
+        """
+        names = list(THETA_NAMES)
+        for g in groups:
+            for name in g:
+                if name not in names:
+                    raise InvalidInput(f"{name!r} is not one of the unknowns {names}")
+        new = self.fresh()
+        n, dim = new.U.shape
+        idx = torch.as_tensor(_systematic(np.exp(self.logw.numpy()), n, rng))
+        U = self.U[idx].clone()
+        hypothesis = torch.as_tensor(rng.permutation(n) % (len(groups) + 1))
+        redraw = torch.ones(n, dim, dtype=torch.bool)  # the last hypothesis: all of them
+        for h, g in enumerate(groups):
+            cols = [names.index(name) for name in g]
+            row = torch.zeros(dim, dtype=torch.bool)
+            row[cols] = True
+            redraw[hypothesis == h] = row
+        prior = torch.as_tensor(rng.random((n, dim)), dtype=U.dtype)
+        new.U = torch.where(redraw, prior, U)
+        new._frozen = ~redraw
+        feasible = new.feasible(new.U)
+        n_ok = int(feasible.sum())
+        if n_ok == 0:
+            return self.fresh()
+        new.logw = torch.where(
+            feasible,
+            torch.full((n,), -math.log(n_ok), dtype=torch.float64),
+            torch.full((n,), -math.inf, dtype=torch.float64),
+        )
+        ok = np.flatnonzero(feasible.numpy())
+        new._set_prediction(ok[np.arange(new.n_predict) % ok.size])
+        new.info = {"refreshed": len(groups) + 1}
+        return new
 
     def tempered(
         self, X: Tensor, y: Tensor, side: Tensor, weight: float, rng: np.random.Generator
@@ -592,6 +664,10 @@ class PhysicsGP(GPClassifier):
         memory: Weight of each old throw in the account a detected change restarts from
             (:meth:`restarted` with ``transfer``), in ``[0, 1]``; 0 restarts from the priors.
         memory_throws: The most recent old throws that account keeps (0: none).
+        refresh: How a detected change restarts the account of the cell without old
+            throws: ``"prior"`` (every unknown from its prior) or ``"groups"``
+            (:meth:`LandingPosterior.refreshed`: hypotheses that each redraw one group of
+            unknowns and keep the others).
         **gp_options: The residual classifier's options (``max_inducing``, ``kernel``, ...).
 
     Example:
@@ -608,6 +684,7 @@ class PhysicsGP(GPClassifier):
     # Defaults of the restart's memory for models pickled before it existed.
     memory = MEMORY
     memory_throws = MEMORY_THROWS
+    refresh = REFRESH
     restart_history = MEMORY_THROWS if MEMORY > 0.0 else 0
 
     def __init__(
@@ -623,6 +700,7 @@ class PhysicsGP(GPClassifier):
         doubt: bool = True,
         memory: float = MEMORY,
         memory_throws: int = MEMORY_THROWS,
+        refresh: str = REFRESH,
         _posterior: LandingPosterior | None = None,
         _doubt: LandingPosterior | None = None,
         _gp: _LatentGP | None = None,
@@ -656,6 +734,9 @@ class PhysicsGP(GPClassifier):
             raise InvalidInput(f"memory_throws={memory_throws!r} must be an integer >= 0")
         if memory_throws < 0:
             raise InvalidInput(f"memory_throws={memory_throws!r} must be an integer >= 0")
+        if refresh not in ("prior", "groups"):
+            raise InvalidInput(f"refresh={refresh!r} is not one of 'prior', 'groups'")
+        self.refresh = str(refresh)
         self.memory = w
         self.memory_throws = int(memory_throws)
         #: How many old throws :meth:`restarted` takes (the controller passes them).
@@ -819,9 +900,15 @@ class PhysicsGP(GPClassifier):
         doubt = self.doubt_posterior
         keep = history is not None and self.restart_history > 0 and history[0].shape[0] > 0
         if not (transfer and keep):
-            new = self._like(
-                self.cell_posterior.fresh(), None if doubt is None else doubt.fresh(), gp
-            )
+            if self.refresh == "groups":
+                seed = self.cell_posterior.seed
+                cell = self.cell_posterior.refreshed(np.random.default_rng([seed, 4]))
+                if doubt is not None:
+                    doubt = doubt.refreshed(np.random.default_rng([seed, 5]))
+            else:
+                cell = self.cell_posterior.fresh()
+                doubt = None if doubt is None else doubt.fresh()
+            new = self._like(cell, doubt, gp)
             new._fitted = False
             return new
         assert history is not None
@@ -856,6 +943,7 @@ class PhysicsGP(GPClassifier):
             doubt=self.doubt,
             memory=self.memory,
             memory_throws=self.memory_throws,
+            refresh=self.refresh,
             _posterior=posterior,
             _doubt=doubt,
             _gp=gp,

@@ -194,6 +194,61 @@ def test_a_sliding_window_is_scored_as_the_window_itself(monkeypatch):
     assert _dropped_rows(old, (X[40:60], y[40:60], side[40:60])) is None  # other throws
 
 
+def _throws_of(config, n, seed):
+    from sims.projectile import ProjectileCell
+
+    cell = ProjectileCell(seed=seed, config=config)
+    rng = np.random.default_rng(seed)
+    S = cell.space.context.sample(rng, n)[:, 0]
+    A = cell.space.action.sample(rng, n)
+    out = [cell.throw(s, a) for s, a in zip(S, A, strict=True)]
+    y = torch.tensor([float(o.code) for o in out], dtype=T64)
+    side = torch.tensor([float(o.side) for o in out], dtype=T64)
+    return _joint(cell.space, S, A), y, side
+
+
+def test_a_refreshed_account_relearns_what_changed_and_keeps_the_rest():
+    from dataclasses import replace
+
+    from sims.projectile import ProjectileConfig
+
+    config = ProjectileConfig.drawn(paper_cell(), np.random.default_rng([4, 3]))
+    m = config.move
+    later = replace(
+        config, move=replace(m, delay_low=m.delay_low + 0.02, delay_high=m.delay_high + 0.02)
+    )
+    rng = np.random.default_rng(0)
+    old = LandingPosterior(paper_cell(), paper_space(), sides=True, seed=0)
+    X, y, side = _throws_of(config, 100, seed=1)
+    for k in range(10, 101, 10):
+        old = old.updated(X[:k], y[:k], side[:k], rng)
+    Xn, yn, sn = _throws_of(later, 25, seed=2)
+    refreshed = old.refreshed(np.random.default_rng(1))
+    # Half the unknowns of a particle are kept (one group of three redrawn, or all: 1/2 on
+    # average), and those the moves never change.
+    assert 0.3 < float(refreshed._frozen.double().mean()) < 0.7
+    start_U, start_frozen = refreshed.U.clone(), refreshed._frozen.clone()
+    fresh = old.fresh()
+    for k in (5, 10, 15, 20, 25):
+        refreshed = refreshed.updated(Xn[:k], yn[:k], sn[:k], rng)
+        fresh = fresh.updated(Xn[:k], yn[:k], sn[:k], rng)
+    assert refreshed.info["resampled"] or any(p.info.get("resampled") for p in (fresh,))
+    for c in range(start_U.shape[1]):  # kept values are only ever copied, never moved
+        now = set(refreshed.U[refreshed._frozen[:, c], c].tolist())
+        assert now <= set(start_U[start_frozen[:, c], c].tolist())
+    a, b = refreshed.summary(), fresh.summary()
+    latency = 0.5 * (later.move.delay_low + later.move.delay_high)
+    # The new latency is found; the bucket, which did not move, is known about as well as
+    # before the change, better than by a fresh account of the 25 new throws.
+    before = old.summary()
+    assert a["release_latency"][0] == pytest.approx(latency, abs=0.008)
+    for wall in ("bucket_near", "bucket_far"):
+        assert a[wall][0] == pytest.approx(getattr(config, wall), abs=0.012)
+        assert a[wall][1] < b[wall][1] and a[wall][1] < 1.5 * before[wall][1]
+    with pytest.raises(InvalidInput, match="not one of the unknowns"):
+        old.refreshed(rng, groups=(("bucket",),))
+
+
 def test_evidence_is_the_marginal_likelihood_under_the_prior_particles():
     X, y, side, _ = _own_family_data(12, seed=2, sides=True)
     post = LandingPosterior(paper_cell(), paper_space(), sides=True, particles=256, seed=0)

@@ -1008,6 +1008,23 @@ class _QuadDiag(torch.autograd.Function):
         return gK, gC
 
 
+def _inducing_factors(gp: _LatentGP, X: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """The factors every pass over the throws starts from.
+
+    Returns:
+        ``L`` with ``L L^T = K_ZZ`` (jittered), ``K(Z, X)`` (``M x n``), the lengthscales and
+        the output scale.
+    """
+    strategy = gp.variational_strategy
+    Z = strategy.inducing_points
+    kern = _kernel_fn(gp)
+    ls = gp.covar_module.base_kernel.lengthscale
+    os_ = gp.covar_module.outputscale
+    eye = torch.eye(Z.shape[0], dtype=Z.dtype)
+    L = torch.linalg.cholesky(kern(Z, Z, ls, os_) + strategy.jitter_val * eye)
+    return L, kern(Z, X, ls, os_), ls, os_
+
+
 def _negative_elbo(*args: Any) -> Tensor:
     """``-_elbo(*args)``, the loss a fit minimises."""
     return -_elbo(*args)
@@ -1029,17 +1046,9 @@ def _elbo(
     at these sizes. On a minibatch, ``weights`` (one per row of ``X``) weight the rows' log
     likelihoods and ``n_data`` is the size of the training set they stand for.
     """
-    strategy = gp.variational_strategy
-    Z = strategy.inducing_points
-    M = Z.shape[0]
-    kern = _kernel_fn(gp)
-    ls = gp.covar_module.base_kernel.lengthscale
-    os_ = gp.covar_module.outputscale
-    eye = torch.eye(M, dtype=Z.dtype)
-    Kzz = kern(Z, Z, ls, os_) + strategy.jitter_val * eye
-    L = torch.linalg.cholesky(Kzz)
-    Kzx = kern(Z, X, ls, os_)  # M x n
-    dist = strategy._variational_distribution
+    L, Kzx, ls, os_ = _inducing_factors(gp, X)
+    M = L.shape[0]
+    dist = gp.variational_strategy._variational_distribution
     m = dist.variational_mean
     Lq = dist.chol_variational_covar.tril()
     c = gp.mean_module.constant
@@ -1095,19 +1104,14 @@ def _exact_q_steps(
     Returns:
         ``exact_steps`` (the steps taken) and ``exact_gain`` (the ELBO's rise, per throw).
     """
-    strategy = gp.variational_strategy
-    Z = strategy.inducing_points
-    M = Z.shape[0]
-    kern = _kernel_fn(gp)
-    ls = gp.covar_module.base_kernel.lengthscale
-    os_ = gp.covar_module.outputscale
-    eye = torch.eye(M, dtype=Z.dtype)
-    L = torch.linalg.cholesky(kern(Z, Z, ls, os_) + strategy.jitter_val * eye)
-    A = torch.linalg.solve_triangular(L, kern(Z, X, ls, os_), upper=False)  # M x n
+    L, Kzx, _, os_ = _inducing_factors(gp, X)
+    M = L.shape[0]
+    eye = torch.eye(M, dtype=L.dtype)
+    A = torch.linalg.solve_triangular(L, Kzx, upper=False)  # M x n
     rest = os_ - (A * A).sum(0)
     base = gp.mean_module.constant + (0.0 if offset is None else offset)
     sign = 2.0 * y - 1.0
-    dist = strategy._variational_distribution
+    dist = gp.variational_strategy._variational_distribution
 
     def evaluate(m: Tensor, Lq: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         B = Lq.mT @ A

@@ -1128,12 +1128,13 @@ def _exact_q_steps(
         lam = eye + (A * (-2.0 * h).clamp_min(0.0)) @ A.mT
         R = torch.linalg.cholesky(0.5 * (lam + lam.mT))
         eta = lam @ m + (A @ g - m)  # the full step's lam @ m_new
-        lam_old = torch.cholesky_inverse(Lq)
+        lam_old: Tensor | None = None  # the current precision, needed only to halve a step
         accepted = False
         for rho in (1.0, 0.5, 0.25):
             if rho == 1.0:
                 R_r, eta_r = R, eta
             else:
+                lam_old = torch.cholesky_inverse(Lq) if lam_old is None else lam_old
                 lam_r = (1.0 - rho) * lam_old + rho * lam
                 R_r = torch.linalg.cholesky(0.5 * (lam_r + lam_r.mT))
                 eta_r = (1.0 - rho) * (lam_old @ m) + rho * eta

@@ -238,16 +238,8 @@ class LandingPosterior:
         self.U = torch.as_tensor(sobol.random_base2(m)[: self.n_particles], dtype=torch.float64)
         # A bucket narrower than the object is no cell: such particles of the doubted priors
         # carry no prior weight (the stated ranges cannot produce one).
-        feasible = self.feasible(self.U)
-        n_ok = int(feasible.sum())
-        if n_ok == 0:
+        if not self._weigh_feasible():
             raise InvalidInput("no particle of the prior has a bucket wider than the object")
-        #: Normalised log weights, ``N``.
-        self.logw = torch.where(
-            feasible,
-            torch.full((self.n_particles,), -math.log(n_ok), dtype=torch.float64),
-            torch.full((self.n_particles,), -math.inf, dtype=torch.float64),
-        )
         #: Log likelihood of the data seen so far under each particle, ``N``.
         self.loglik = torch.zeros(self.n_particles, dtype=torch.float64)
         #: Estimate of the log marginal likelihood (evidence) of the data seen so far.
@@ -255,8 +247,26 @@ class LandingPosterior:
         self._data: tuple[Tensor, Tensor, Tensor] | None = None
         #: Diagnostics of the last update (effective sample size, resampled, acceptance).
         self.info: dict[str, Any] = {}
+
+    def _weigh_feasible(self) -> bool:
+        """Equal weights on the particles that are cells, none on the others; False if none is.
+
+        Sets the normalised log weights :attr:`logw` and the prediction particles.
+        """
+        feasible = self.feasible(self.U)
+        n_ok = int(feasible.sum())
+        if n_ok == 0:
+            return False
+        n = self.U.shape[0]
+        #: Normalised log weights, ``N``.
+        self.logw = torch.where(
+            feasible,
+            torch.full((n,), -math.log(n_ok), dtype=torch.float64),
+            torch.full((n,), -math.inf, dtype=torch.float64),
+        )
         ok = np.flatnonzero(feasible.numpy())
         self._set_prediction(ok[np.arange(self.n_predict) % ok.size])
+        return True
 
     def fresh(self) -> LandingPosterior:
         """This posterior's prior: the same settings and initial particles, no outcomes seen."""
@@ -503,17 +513,8 @@ class LandingPosterior:
         prior = torch.as_tensor(rng.random((n, dim)), dtype=U.dtype)
         new.U = torch.where(redraw, prior, U)
         new._frozen = ~redraw
-        feasible = new.feasible(new.U)
-        n_ok = int(feasible.sum())
-        if n_ok == 0:
+        if not new._weigh_feasible():
             return self.fresh()
-        new.logw = torch.where(
-            feasible,
-            torch.full((n,), -math.log(n_ok), dtype=torch.float64),
-            torch.full((n,), -math.inf, dtype=torch.float64),
-        )
-        ok = np.flatnonzero(feasible.numpy())
-        new._set_prediction(ok[np.arange(new.n_predict) % ok.size])
         new.info = {"refreshed": len(groups) + 1}
         return new
 

@@ -397,7 +397,7 @@ register_part(
     "ids",
     Part(
         _policy("ids", "IDSPolicy"),
-        ("draws", "num_features", "side_info"),
+        ("draws", "num_features", "side_info", "precision", "draw_restarts", "ratio_restarts"),
         "information-directed sampling: least squared regret per unit of information",
     ),
 )

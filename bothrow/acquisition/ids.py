@@ -56,6 +56,21 @@ __all__ = ["IDSPolicy", "InformationRatio"]
 _TINY = 1e-12
 
 
+#: The precisions the drawn paths may be evaluated in.
+_PRECISIONS = {"double": torch.float64, "single": torch.float32}
+
+
+def _count(name: str, value: object, least: int, default: int) -> int:
+    """A count option, at least ``least``; None takes ``default``."""
+    if value is None:
+        return int(default)
+    if isinstance(value, (bool, float)) or not isinstance(value, (int, np.integer)):
+        raise InvalidInput(f"{name}={value!r} must be an integer >= {least}")
+    if value < least:
+        raise InvalidInput(f"{name}={value!r} must be an integer >= {least}")
+    return int(value)
+
+
 def _flag(name: str, value: object) -> bool:
     """A yes/no option given as a bool, 0/1 or true/false (a preset spec's text)."""
     words = {"true": True, "yes": True, "1": True, "false": False, "no": False, "0": False}
@@ -160,6 +175,14 @@ class IDSPolicy(Policy):
         num_features: Random Fourier features of each drawn path.
         side_info: Where the model learns from miss sides, count what a miss's side tells
             (the three-class information term); False: hit or miss only.
+        precision: ``"double"`` or ``"single"``: the floating-point precision the drawn paths'
+            residuals are evaluated in during the searches (single: about twice as fast; the
+            paths differ by ~1e-6 of their scale).
+        draw_restarts: Starts of each draw's search for its best throw (default
+            ``num_restarts``).
+        ratio_restarts: Screened starts of the ratio's search, beside the two draws' best
+            throws of least ratio (default half of ``num_restarts``, at least one; 0: those
+            two alone).
     """
 
     name = "ids"
@@ -173,13 +196,22 @@ class IDSPolicy(Policy):
         raw_samples: int | None = 256,
         num_features: int = 512,
         side_info: bool = True,
+        precision: str = "double",
+        draw_restarts: int | None = None,
+        ratio_restarts: int | None = None,
     ) -> None:
         if isinstance(draws, bool) or not isinstance(draws, (int, np.integer)) or draws < 2:
             raise InvalidInput(f"draws={draws!r} must be an integer >= 2")
+        if precision not in _PRECISIONS:
+            raise InvalidInput(f"precision={precision!r} must be one of {sorted(_PRECISIONS)}")
         super().__init__(num_restarts, raw_samples)
         self.draws = int(draws)
         self.num_features = int(num_features)
         self.side_info = _flag("side_info", side_info)
+        self.precision = precision
+        self.draw_restarts = _count("draw_restarts", draw_restarts, 1, num_restarts)
+        half = max(1, num_restarts // 2)
+        self.ratio_restarts = _count("ratio_restarts", ratio_restarts, 0, half)
 
     def set_objective(self, objective: Objective) -> None:
         """Only ``success``: the ratio is defined on the success probability.
@@ -208,7 +240,10 @@ class IDSPolicy(Policy):
         d_a = int(model.dim) - d_s
         k = self.draws
         gen = torch.Generator().manual_seed(int(rng.integers(2**63 - 1)))
-        paths = sample_paths(gen, k, self.num_features)
+        if self.precision == "double":
+            paths = sample_paths(gen, k, self.num_features)
+        else:
+            paths = sample_paths(gen, k, self.num_features, precision=_PRECISIONS[self.precision])
         # Every draw's best throw at every context, as one batched search.
         tag = torch.arange(k, dtype=torch.float64).repeat_interleave(m).unsqueeze(-1)
         tagged = torch.cat([contexts.repeat(k, 1), tag], dim=-1)
@@ -217,7 +252,7 @@ class IDSPolicy(Policy):
             tagged,
             d_a,
             rng,
-            num_restarts=self.num_restarts,
+            num_restarts=self.draw_restarts,
             raw_samples=self.raw_samples,
             maxiter=self.maxiter,
             neighbours=0,
@@ -255,19 +290,24 @@ class IDSPolicy(Policy):
         picked = torch.gather(optima, 1, top.unsqueeze(-1).expand(-1, -1, action_dim))
         starts = picked if seeds is None else torch.cat([seeds, picked], dim=1)
         raw = None if self.raw_samples is None else max(self.num_restarts, self.raw_samples // 4)
+        if self.ratio_restarts == 0:
+            raw = None
         return optimize_actions(
             acqf,
             contexts,
             action_dim,
             rng,
-            num_restarts=max(1, self.num_restarts // 2),
+            num_restarts=self.ratio_restarts,
             raw_samples=raw,
             maxiter=self.maxiter,
             seeds=starts,
         )
 
     def __repr__(self) -> str:
-        return f"IDSPolicy(draws={self.draws}, side_info={self.side_info})"
+        return (
+            f"IDSPolicy(draws={self.draws}, side_info={self.side_info}, "
+            f"precision={self.precision!r})"
+        )
 
 
 #: :class:`IDSPolicy` under its earlier name, importable for code written against it.

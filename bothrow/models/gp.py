@@ -711,7 +711,11 @@ class GPClassifier(ApproximateGPyTorchModel, SuccessModel):
         return path
 
     def sample_paths(
-        self, generator: torch.Generator, n: int, num_features: int = 1024
+        self,
+        generator: torch.Generator,
+        n: int,
+        num_features: int = 1024,
+        precision: torch.dtype = torch.float64,
     ) -> Callable[..., Tensor]:
         """Draw ``n`` posterior function samples at once (:meth:`sample_path`'s, batched).
 
@@ -746,24 +750,33 @@ class GPClassifier(ApproximateGPyTorchModel, SuccessModel):
         )
         weights = torch.cholesky_solve((u - prior_Z).mT, L).mT  # n x M
 
+        p = precision
+        omega_p, phase_p, theta_p = omega.to(p), phase.to(p), theta.to(p)
+        Z_p, weights_p, scale_p = Z.to(p), weights.to(p), scale.to(p)
+        ls_p, os_p = c["lengthscale"].to(p), c["outputscale"].to(p)
+
         def residual(flat: Tensor, which: Tensor | None) -> Tensor:
             """The draws' latent less the sampled prior mean at ``flat`` (``b x d``)."""
-            K = kern(flat, Z, c["lengthscale"], c["outputscale"])  # b x M
+            x = flat.to(p)
+            K = kern(x, Z_p, ls_p, os_p)  # b x M
             if which is None:
-                f = scale * torch.cos(flat @ omega.reshape(-1, d).mT + phase.reshape(1, -1))
-                f = (f.reshape(-1, n, num_features) * theta).sum(-1) + K @ weights.mT
+                f = scale_p * torch.cos(x @ omega_p.reshape(-1, d).mT + phase_p.reshape(1, -1))
+                f = (f.reshape(-1, n, num_features) * theta_p).sum(-1) + K @ weights_p.mT
             else:
                 w = which.reshape(-1)
                 # Each draw's features on its own points (grouped), then back in order.
                 order = torch.argsort(w)
                 counts = torch.bincount(w, minlength=n).tolist()
-                groups = flat[order].split(counts)
+                groups = x[order].split(counts)
                 rff = torch.cat(
-                    [torch.cos(g @ omega[j].mT + phase[j]) @ theta[j] for j, g in enumerate(groups)]
+                    [
+                        torch.cos(g @ omega_p[j].mT + phase_p[j]) @ theta_p[j]
+                        for j, g in enumerate(groups)
+                    ]
                 )
-                f = scale * torch.zeros_like(rff).index_put((order,), rff)
-                f = f + (K * weights[w]).sum(-1)
-            return f + c["constant"]
+                f = scale_p * torch.zeros_like(rff).index_put((order,), rff)
+                f = f + (K * weights_p[w]).sum(-1)
+            return f.to(flat.dtype) + c["constant"]
 
         def paths(X: Tensor, which: Tensor | None = None) -> Tensor:
             X = as_tensor(X)

@@ -37,6 +37,7 @@ side tells them apart.
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Callable
 
 import numpy as np
@@ -177,7 +178,7 @@ class IDSPolicy(Policy):
             (the three-class information term); False: hit or miss only.
         precision: ``"double"`` or ``"single"``: the floating-point precision the drawn paths'
             residuals are evaluated in during the searches (single: about twice as fast; the
-            paths differ by ~1e-6 of their scale).
+            paths differ by about 1e-4 of their spread at most).
         draw_restarts: Starts of each draw's search for its best throw (default
             ``num_restarts``).
         ratio_restarts: Screened starts of the ratio's search, beside the two draws' best
@@ -242,6 +243,11 @@ class IDSPolicy(Policy):
         gen = torch.Generator().manual_seed(int(rng.integers(2**63 - 1)))
         if self.precision == "double":
             paths = sample_paths(gen, k, self.num_features)
+        elif "precision" not in inspect.signature(sample_paths).parameters:
+            raise InvalidInput(
+                f"policy ids precision={self.precision!r} needs a model whose paths take a "
+                f"precision; {model.name!r} draws them in its own"
+            )
         else:
             paths = sample_paths(gen, k, self.num_features, precision=_PRECISIONS[self.precision])
         # Every draw's best throw at every context, as one batched search.

@@ -199,3 +199,53 @@ def test_physics_paths_classes_match_the_paths_and_the_cells_miss_sides():
     far = torch.tensor([[0.5, 0.0, 1.0, 1.0]], dtype=T64)
     assert bool((paths.classes(low)[1] > 0.99).all())
     assert bool((paths.classes(far)[1] < 0.01).any())
+
+
+def test_single_precision_paths_are_the_double_precision_paths_to_a_ten_thousandth():
+    from bothrow.models.physics import PhysicsGP
+    from bothrow.space import paper_space
+
+    X = torch.rand(40, 4, dtype=T64, generator=torch.Generator().manual_seed(1))
+    for model, Xm in ((_fitted_gp(), X[:, :3]), (PhysicsGP(paper_space()), X)):
+        double = model.sample_paths(torch.Generator().manual_seed(5), 4, 256)
+        single = model.sample_paths(torch.Generator().manual_seed(5), 4, 256, torch.float32)
+        which = torch.arange(40) % 4
+        for a, b in ((double(Xm), single(Xm)), (double(Xm, which), single(Xm, which))):
+            assert b.dtype == T64
+            assert float((a - b).abs().max()) < 3e-4
+            assert not torch.equal(a, b)
+
+
+def test_the_searches_starts_are_options_and_fewer_still_find_the_best():
+    with pytest.raises(InvalidInput, match="draw_restarts=0"):
+        IDSPolicy(draw_restarts=0)
+    with pytest.raises(InvalidInput, match="ratio_restarts=-1"):
+        IDSPolicy(ratio_restarts=-1)
+    with pytest.raises(InvalidInput, match="ratio_restarts=1.5"):
+        IDSPolicy(ratio_restarts=1.5)
+    with pytest.raises(InvalidInput, match="precision='half'"):
+        IDSPolicy(precision="half")
+    default = IDSPolicy(num_restarts=6)
+    assert (default.draw_restarts, default.ratio_restarts) == (6, 3)
+    few = IDSPolicy(draws=2, num_restarts=4, raw_samples=64, draw_restarts=1, ratio_restarts=0)
+    s = torch.tensor([0.5], dtype=T64)
+    a = few.choose(TwoWorlds([0.0, 0.0]), s, 1, np.random.default_rng(0))
+    assert float(a) == pytest.approx(0.5, abs=2e-3)
+    picks = [
+        float(few.choose(TwoWorlds([-1.0, 1.0]), s, 1, np.random.default_rng(i))) for i in range(3)
+    ]
+    assert all(0.476 < p < 0.524 for p in picks)
+
+
+def test_single_precision_needs_paths_that_take_it_and_keeps_a_physics_throw_in_the_box():
+    with pytest.raises(InvalidInput, match="precision='single'"):
+        IDSPolicy(draws=2, precision="single").function(
+            TwoWorlds([-1.0, 1.0]), torch.tensor([[0.5]]), np.random.default_rng(0)
+        )
+    spec = "gp-phys:precision=single,draw_restarts=2,ratio_restarts=0"
+    ctrl = Controller.preset(spec, seed=0)
+    assert isinstance(ctrl.acquisition, IDSPolicy)
+    assert ctrl.acquisition.precision == "single" and ctrl.acquisition.ratio_restarts == 0
+    a1 = ctrl.act(0.05, rng=np.random.default_rng(3))
+    np.testing.assert_array_equal(a1, ctrl.act(0.05, rng=np.random.default_rng(3)))
+    assert ctrl.space.action.contains(a1)

@@ -176,14 +176,19 @@ class IDSPolicy(Policy):
         num_features: Random Fourier features of each drawn path.
         side_info: Where the model learns from miss sides, count what a miss's side tells
             (the three-class information term); False: hit or miss only.
-        precision: ``"double"`` or ``"single"``: the floating-point precision the drawn paths'
-            residuals are evaluated in during the searches (single: about twice as fast; the
-            paths differ by about 1e-4 of their spread at most).
-        draw_restarts: Starts of each draw's search for its best throw (default
-            ``num_restarts``).
+        precision: ``"single"`` or ``"double"``: the floating-point precision the drawn paths'
+            residuals are evaluated in during the searches, where the model's paths take one
+            (single: about twice as fast; the paths differ by about 1e-4 of their spread at
+            most); a model whose paths do not draws them in its own.
+        draw_restarts: Starts of each draw's search for its best throw (default: 2, or
+            ``num_restarts`` if fewer).
         ratio_restarts: Screened starts of the ratio's search, beside the two draws' best
-            throws of least ratio (default half of ``num_restarts``, at least one; 0: those
-            two alone).
+            throws of least ratio (default 0: those two alone).
+
+    The defaults (single precision, two starts per draw, the ratio searched from the draws'
+    best throws alone) cost about a third of the decision time of double precision with
+    ``num_restarts`` starts per draw and half as many screened starts of the ratio, and lost
+    no stone on 20 cells drawn from the prior (``docs/studies/physics.md``).
     """
 
     name = "ids"
@@ -197,7 +202,7 @@ class IDSPolicy(Policy):
         raw_samples: int | None = 256,
         num_features: int = 512,
         side_info: bool = True,
-        precision: str = "double",
+        precision: str = "single",
         draw_restarts: int | None = None,
         ratio_restarts: int | None = None,
     ) -> None:
@@ -210,9 +215,8 @@ class IDSPolicy(Policy):
         self.num_features = int(num_features)
         self.side_info = _flag("side_info", side_info)
         self.precision = precision
-        self.draw_restarts = _count("draw_restarts", draw_restarts, 1, num_restarts)
-        half = max(1, num_restarts // 2)
-        self.ratio_restarts = _count("ratio_restarts", ratio_restarts, 0, half)
+        self.draw_restarts = _count("draw_restarts", draw_restarts, 1, min(2, num_restarts))
+        self.ratio_restarts = _count("ratio_restarts", ratio_restarts, 0, 0)
 
     def set_objective(self, objective: Objective) -> None:
         """Only ``success``: the ratio is defined on the success probability.
@@ -241,15 +245,10 @@ class IDSPolicy(Policy):
         d_a = int(model.dim) - d_s
         k = self.draws
         gen = torch.Generator().manual_seed(int(rng.integers(2**63 - 1)))
-        if self.precision == "double":
-            paths = sample_paths(gen, k, self.num_features)
-        elif "precision" not in inspect.signature(sample_paths).parameters:
-            raise InvalidInput(
-                f"policy ids precision={self.precision!r} needs a model whose paths take a "
-                f"precision; {model.name!r} draws them in its own"
-            )
-        else:
-            paths = sample_paths(gen, k, self.num_features, precision=_PRECISIONS[self.precision])
+        extra = {}
+        if "precision" in inspect.signature(sample_paths).parameters:
+            extra["precision"] = _PRECISIONS[self.precision]
+        paths = sample_paths(gen, k, self.num_features, **extra)
         # Every draw's best throw at every context, as one batched search.
         tag = torch.arange(k, dtype=torch.float64).repeat_interleave(m).unsqueeze(-1)
         tagged = torch.cat([contexts.repeat(k, 1), tag], dim=-1)

@@ -226,7 +226,8 @@ def test_the_searches_starts_are_options_and_fewer_still_find_the_best():
     with pytest.raises(InvalidInput, match="precision='half'"):
         IDSPolicy(precision="half")
     default = IDSPolicy(num_restarts=6)
-    assert (default.draw_restarts, default.ratio_restarts) == (6, 3)
+    assert (default.draw_restarts, default.ratio_restarts, default.precision) == (2, 0, "single")
+    assert IDSPolicy(num_restarts=1).draw_restarts == 1
     few = IDSPolicy(draws=2, num_restarts=4, raw_samples=64, draw_restarts=1, ratio_restarts=0)
     s = torch.tensor([0.5], dtype=T64)
     a = few.choose(TwoWorlds([0.0, 0.0]), s, 1, np.random.default_rng(0))
@@ -237,15 +238,13 @@ def test_the_searches_starts_are_options_and_fewer_still_find_the_best():
     assert all(0.476 < p < 0.524 for p in picks)
 
 
-def test_single_precision_needs_paths_that_take_it_and_keeps_a_physics_throw_in_the_box():
-    with pytest.raises(InvalidInput, match="precision='single'"):
-        IDSPolicy(draws=2, precision="single").function(
-            TwoWorlds([-1.0, 1.0]), torch.tensor([[0.5]]), np.random.default_rng(0)
-        )
-    spec = "gp-phys:precision=single,draw_restarts=2,ratio_restarts=0"
-    ctrl = Controller.preset(spec, seed=0)
+def test_the_earlier_search_is_an_option_and_differs_from_the_default():
+    spec = "gp-phys:precision=double,draw_restarts=4,ratio_restarts=2"
+    ctrl, fast = Controller.preset(spec, seed=0), Controller.preset("gp-phys", seed=0)
     assert isinstance(ctrl.acquisition, IDSPolicy)
-    assert ctrl.acquisition.precision == "single" and ctrl.acquisition.ratio_restarts == 0
+    assert ctrl.acquisition.precision == "double" and ctrl.acquisition.ratio_restarts == 2
     a1 = ctrl.act(0.05, rng=np.random.default_rng(3))
     np.testing.assert_array_equal(a1, ctrl.act(0.05, rng=np.random.default_rng(3)))
     assert ctrl.space.action.contains(a1)
+    a2 = fast.act(0.05, rng=np.random.default_rng(3))
+    assert fast.space.action.contains(a2) and not np.array_equal(a1, a2)

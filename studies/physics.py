@@ -81,6 +81,8 @@ class PhysicsStudyConfig:
             mismatch_latency.
         ceiling_only: Only compute and print each world's ceiling per seed at its scoring
             contexts (no controller runs).
+        paired: Two presets, BASE OTHER: also print OTHER less BASE seed by seed (the same
+            cells), misses and ESR, with bootstrap intervals over the seeds both ran.
     """
 
     worlds: tuple[str, ...] = WORLDS
@@ -98,6 +100,7 @@ class PhysicsStudyConfig:
     figures: str = ""
     from_runs: tuple[str, ...] = ()
     ceiling_only: bool = False
+    paired: tuple[str, ...] = ()
 
 
 def make_world(world: str, seed: int, mismatch_latency: Sequence[float] = (0.105, 0.135)) -> Any:
@@ -351,6 +354,57 @@ def plot(summary: dict[str, dict[str, Any]], folder: Path) -> list[Path]:
     return [path]
 
 
+def paired(runs: list[dict[str, Any]], base: str, other: str) -> str:
+    """``other`` less ``base`` on the seeds both ran, per world: a markdown table.
+
+    Rows: misses in the first 30 and 100 throws, then the ESR at every scoring both runs of a
+    seed share; each the mean over seeds of the paired difference with a 95% bootstrap
+    interval (the cells are the same, so the spread between cells cancels).
+    """
+    lines = [f"paired by seed: {other} less {base}", ""]
+    lines += [
+        "| world | seeds | measure | base | other | difference |",
+        "|---|---|---|---|---|---|",
+    ]
+    for world in dict.fromkeys(r["world"] for r in runs):
+        by = {
+            p: {r["seed"]: r for r in runs if r["world"] == world and r["preset"] == p}
+            for p in (base, other)
+        }
+        seeds = sorted(set(by[base]) & set(by[other]))
+        if not seeds:
+            continue
+        rows: list[tuple[str, np.ndarray]] = []
+        for n in (30, 100):
+            if all(len(by[p][s]["outcomes"]) >= n for p in (base, other) for s in seeds):
+                rows.append(
+                    (
+                        f"misses /{n}",
+                        np.array(
+                            [
+                                [n - sum(by[p][s]["outcomes"][:n]) for p in (base, other)]
+                                for s in seeds
+                            ]
+                        ),
+                    )
+                )
+        shared = set.intersection(*(set(by[p][s]["n_train"]) for p in (base, other) for s in seeds))
+        for n in sorted(shared):
+            esr = [
+                [by[p][s]["esr"][by[p][s]["n_train"].index(n)] for p in (base, other)]
+                for s in seeds
+            ]
+            rows.append((f"ESR@{n}", np.array(esr, dtype=float)))
+        for name, v in rows:
+            diff = v[:, 1] - v[:, 0]
+            lo, hi = bootstrap_ci(diff, np.mean)
+            lines.append(
+                f"| {world} | {len(seeds)} | {name} | {v[:, 0].mean():.4f} | {v[:, 1].mean():.4f} "
+                f"| {diff.mean():+.4f} [{lo:+.4f}, {hi:+.4f}] |"
+            )
+    return "\n".join(lines) + "\n"
+
+
 def tasks_for(cfg: PhysicsStudyConfig, save: str = "") -> list[dict[str, Any]]:
     """One task per (seed, world, preset)."""
     for world in cfg.worlds:
@@ -381,8 +435,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="bothrow study physics", description=__doc__)
     add_dataclass_arguments(parser, PhysicsStudyConfig)
     cfg = PhysicsStudyConfig(**vars(parser.parse_args(argv)))
-    for name in ("worlds", "presets", "mismatch_latency", "from_runs"):
+    for name in ("worlds", "presets", "mismatch_latency", "from_runs", "paired"):
         setattr(cfg, name, tuple(getattr(cfg, name)))
+    if cfg.paired and len(cfg.paired) != 2:
+        parser.error(f"--paired takes two presets, BASE OTHER; given: {' '.join(cfg.paired)}")
     folder = output_dir(cfg.out, "physics")
     write_json(folder / "config.json", asdict(cfg))
     start = time.perf_counter()
@@ -436,6 +492,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         for p in [*paths, folder / "command.txt"]:
             shutil.copy(p, dest / p.name)
         shutil.copy(folder / "table.md", dest / "physics-table.txt")
+    if cfg.paired:
+        base, other = cfg.paired
+        found = {r["preset"] for r in runs}
+        for name in cfg.paired:
+            if name not in found:
+                raise SystemExit(f"--paired: no runs of preset {name!r} (runs of: {sorted(found)})")
+        text += "\n" + paired(runs, base, other)
+        (folder / "paired.md").write_text(paired(runs, base, other))
     print(text)
     print(f"{len(runs)} runs in {time.perf_counter() - start:.0f} s; results in {folder}")
     return 0

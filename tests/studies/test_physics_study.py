@@ -114,3 +114,43 @@ def test_the_tables_last_column_says_where_a_row_ends_if_not_at_the_header():
     assert "| ESR@40 |" in rows[0]
     assert "0.950" in rows[2] and "(at" not in rows[2]
     assert "0.850 [" in rows[3] and "(at 20) |" in rows[3]
+
+
+def test_paired_differences_are_taken_seed_by_seed_on_the_seeds_both_ran():
+    from studies.physics import paired
+
+    def run(preset, seed, esr, misses):
+        r = _run([0, 10], esr, seed)
+        r.update(world="prior", preset=preset, outcomes=[0] * misses + [1] * (30 - misses))
+        return r
+
+    runs = [
+        run("a", 0, [0.1, 0.5], 4),
+        run("a", 1, [0.3, 0.9], 6),
+        run("b", 0, [0.1, 0.7], 3),
+        run("b", 1, [0.3, 0.9], 4),
+        run("b", 2, [0.9, 0.9], 0),  # a seed only one preset ran is left out
+    ]
+    text = paired(runs, "a", "b")
+    rows = {line.split("|")[3].strip(): line for line in text.splitlines() if "| prior |" in line}
+    assert set(rows) == {"misses /30", "ESR@0", "ESR@10"}  # no 100 throws were thrown
+    assert "| prior | 2 | misses /30 | 5.0000 | 3.5000 | -1.5000 [" in rows["misses /30"]
+    assert "| 0.7000 | 0.8000 | +0.1000 [+0.0000, +0.2000] |" in rows["ESR@10"]
+    assert "+0.0000 [+0.0000, +0.0000]" in rows["ESR@0"]
+
+
+def test_paired_takes_two_presets_that_ran(tmp_path, capsys):
+    import json
+
+    from studies.physics import main
+
+    with pytest.raises(SystemExit):
+        main(["--paired", "gp-phys", "--out", str(tmp_path)])
+    assert "--paired takes two presets" in capsys.readouterr().err
+    r = _run([0, 10], [0.1, 0.5], 0)
+    r.update(world="prior", preset="a")
+    path = tmp_path / "a.json"
+    path.write_text(json.dumps(r))
+    args = ["--from-runs", str(path), "--out", str(tmp_path), "--paired", "a", "b"]
+    with pytest.raises(SystemExit, match="no runs of preset 'b'"):
+        main(args)

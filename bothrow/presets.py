@@ -503,9 +503,9 @@ register_preset(
         "gp-phys",
         "Physics-informed model, binary outcomes: landing physics with learned unknowns and a "
         "GP residual; information-directed sampling (policy=ids|ts|greedy|ucb|ts-greedy with "
-        "greedy_rate, draws and side_info for ids; greedy=mean|lcb). Options: cell (a cell "
-        "description file, TOML or JSON; the paper's cell by default), particles, "
-        "predict_particles, "
+        "greedy_rate; draws, side_info, precision, draw_restarts and ratio_restarts for ids; "
+        "greedy=mean|lcb). Options: cell (a cell description file, TOML or JSON; the paper's "
+        "cell by default), particles, predict_particles, "
         "residual, residual_scale, doubt (0: trust the cell file's ranges as stated), memory "
         "and memory_throws (what a detected change's transfer keeps of the old throws: each "
         "at weight memory, the latest memory_throws), and the residual GP's options.",

@@ -719,6 +719,14 @@ class GPClassifier(ApproximateGPyTorchModel, SuccessModel):
     ) -> Callable[..., Tensor]:
         """Draw ``n`` posterior function samples at once (:meth:`sample_path`'s, batched).
 
+        Args:
+            generator: Source of the samples' randomness.
+            n: Number of draws.
+            num_features: Random Fourier features of each draw's prior path.
+            precision: The dtype the residual is evaluated in (``torch.float32``: about twice
+                as fast, within about 1e-4 of the draws' spread); the draws themselves, and the
+                returned latents, are double precision either way.
+
         Returns:
             ``paths(X, which=None)``: every draw at every point of ``X`` (``batch x d``),
             shape ``batch x n``; with ``which`` (``batch`` integers) the draw ``which[i]`` at

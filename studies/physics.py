@@ -498,8 +498,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         for name in cfg.paired:
             if name not in found:
                 raise SystemExit(f"--paired: no runs of preset {name!r} (runs of: {sorted(found)})")
-        text += "\n" + paired(runs, base, other)
-        (folder / "paired.md").write_text(paired(runs, base, other))
+        differences = paired(runs, base, other)
+        (folder / "paired.md").write_text(differences)
+        text += "\n" + differences
     print(text)
     print(f"{len(runs)} runs in {time.perf_counter() - start:.0f} s; results in {folder}")
     return 0

@@ -206,12 +206,10 @@ class IDSPolicy(Policy):
         draw_restarts: int | None = None,
         ratio_restarts: int | None = None,
     ) -> None:
-        if isinstance(draws, bool) or not isinstance(draws, (int, np.integer)) or draws < 2:
-            raise InvalidInput(f"draws={draws!r} must be an integer >= 2")
         if precision not in _PRECISIONS:
             raise InvalidInput(f"precision={precision!r} must be one of {sorted(_PRECISIONS)}")
         super().__init__(num_restarts, raw_samples)
-        self.draws = int(draws)
+        self.draws = _count("draws", draws, 2, 8)
         self.num_features = int(num_features)
         self.side_info = _flag("side_info", side_info)
         self.precision = precision
@@ -294,9 +292,9 @@ class IDSPolicy(Policy):
         top = ratio.topk(min(2, self.draws), dim=1).indices
         picked = torch.gather(optima, 1, top.unsqueeze(-1).expand(-1, -1, action_dim))
         starts = picked if seeds is None else torch.cat([seeds, picked], dim=1)
-        raw = None if self.raw_samples is None else max(self.num_restarts, self.raw_samples // 4)
-        if self.ratio_restarts == 0:
-            raw = None
+        raw = None  # no screen without screened starts
+        if self.ratio_restarts > 0 and self.raw_samples is not None:
+            raw = max(self.num_restarts, self.raw_samples // 4)
         return optimize_actions(
             acqf,
             contexts,

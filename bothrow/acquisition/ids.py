@@ -65,9 +65,7 @@ def _count(name: str, value: object, least: int, default: int) -> int:
     """A count option, at least ``least``; None takes ``default``."""
     if value is None:
         return int(default)
-    if isinstance(value, (bool, float)) or not isinstance(value, (int, np.integer)):
-        raise InvalidInput(f"{name}={value!r} must be an integer >= {least}")
-    if value < least:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < least:
         raise InvalidInput(f"{name}={value!r} must be an integer >= {least}")
     return int(value)
 

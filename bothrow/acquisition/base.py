@@ -192,6 +192,9 @@ LOCAL_RADIUS = (0.1, 0.004)
 LOCAL_POINTS = 32
 LOCAL_ROUNDS = 12
 #: A round whose gain is below this keeps the better point but shrinks the cloud all the same.
+#: The gain is measured on the acquisition's ``gain_scale`` where it has one (a function of its
+#: values: a search of a latent whose success probability is what matters, :func:`normal_cdf`),
+#: on its values otherwise.
 LOCAL_TOLERANCE = 1e-3
 
 
@@ -211,7 +214,11 @@ def _local_search(
     box (throws' optima often lie on a face or a corner), in one batch for every start and
     context; a search that improved keeps its ``r``, one that
     did not shrinks it 2.5 times, until every ``r`` is below the last of :data:`LOCAL_RADIUS`
-    or :data:`LOCAL_ROUNDS` rounds have run.
+    or :data:`LOCAL_ROUNDS` rounds have run. A round improves a search when it gains more than
+    :data:`LOCAL_TOLERANCE` on the acquisition's ``gain_scale`` (its values where it has none):
+    a search of a draw's latent deep inside its success region, where each round still gains
+    on the latent but not on the success probability, shrinks and stops instead of climbing
+    towards the region's centre for all its rounds.
 
     ``known`` (``m x j``) are the values of the first ``j`` starts, when the screen that chose
     them has evaluated them already; the rest are evaluated here.
@@ -225,6 +232,7 @@ def _local_search(
     radius = torch.full((m, k, 1, 1), first, dtype=torch.float64)
     rows, cols = torch.arange(m)[:, None], torch.arange(k)[None, :]
     j = 0 if known is None else int(known.shape[1])
+    scale = getattr(acqf, "gain_scale", None) or (lambda v: v)
     with torch.no_grad():
         value = torch.empty(m, k, dtype=torch.float64)
         if j > 0:
@@ -247,7 +255,7 @@ def _local_search(
             v = acqf(_joint(contexts, cloud.reshape(m, k * n, d_a)))
             top, j = v.reshape(m, k, n).max(dim=-1)
             better = top > value
-            gained = top > value + LOCAL_TOLERANCE
+            gained = scale(top) > scale(value) + LOCAL_TOLERANCE
             best = torch.where(better.unsqueeze(-1), cloud[rows, cols, j], best)
             value = torch.where(better, top, value)
             radius = torch.where(gained[..., None, None], radius, radius / 2.5)

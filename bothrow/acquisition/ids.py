@@ -84,8 +84,13 @@ class DrawIndexed(AcquisitionFunction):
     """Draw ``j`` of ``paths`` at each joint point whose last context column holds ``j``.
 
     The searches of every draw's best throw run as one batch: the contexts are repeated once
-    per draw, tagged with the draw's index.
+    per draw, tagged with the draw's index. The values are latents; a search's progress is
+    measured on the success probability (``gain_scale``), which is what the ratio uses of a
+    draw's best throw.
     """
+
+    #: The derivative-free search's tolerance applies to the success probability.
+    gain_scale = staticmethod(normal_cdf)
 
     def __init__(self, model: SuccessModel, paths: Callable[..., Tensor], d_s: int) -> None:
         super().__init__(model=model)

@@ -397,7 +397,15 @@ register_part(
     "ids",
     Part(
         _policy("ids", "IDSPolicy"),
-        ("draws", "num_features", "side_info", "precision", "draw_restarts", "ratio_restarts"),
+        (
+            "draws",
+            "num_features",
+            "side_info",
+            "precision",
+            "draw_restarts",
+            "ratio_restarts",
+            "draw_gain",
+        ),
         "information-directed sampling: least squared regret per unit of information",
     ),
 )
@@ -503,7 +511,8 @@ register_preset(
         "gp-phys",
         "Physics-informed model, binary outcomes: landing physics with learned unknowns and a "
         "GP residual; information-directed sampling (policy=ids|ts|greedy|ucb|ts-greedy with "
-        "greedy_rate; draws, side_info, precision, draw_restarts and ratio_restarts for ids; "
+        "greedy_rate; draws, side_info, precision, draw_restarts, ratio_restarts and draw_gain "
+        "for ids; "
         "greedy=mean|lcb). Options: cell (a cell description file, TOML or JSON; the paper's "
         "cell by default), particles, predict_particles, "
         "residual, residual_scale, doubt (0: trust the cell file's ranges as stated), memory "

@@ -60,6 +60,9 @@ _TINY = 1e-12
 #: The precisions the drawn paths may be evaluated in.
 _PRECISIONS = {"double": torch.float64, "single": torch.float32}
 
+#: The scales a draw's search may measure its progress on.
+_GAINS = ("latent", "probability")
+
 
 def _count(name: str, value: object, least: int, default: int) -> int:
     """A count option, at least ``least``; None takes ``default``."""
@@ -84,18 +87,25 @@ class DrawIndexed(AcquisitionFunction):
     """Draw ``j`` of ``paths`` at each joint point whose last context column holds ``j``.
 
     The searches of every draw's best throw run as one batch: the contexts are repeated once
-    per draw, tagged with the draw's index. The values are latents; a search's progress is
-    measured on the success probability (``gain_scale``), which is what the ratio uses of a
-    draw's best throw.
+    per draw, tagged with the draw's index. The values are latents; with ``gain="probability"``
+    the derivative-free search measures its progress on the success probability instead
+    (``gain_scale``), and stops once a draw's best throw is as sure as it gets.
     """
 
-    #: The derivative-free search's tolerance applies to the success probability.
-    gain_scale = staticmethod(normal_cdf)
-
-    def __init__(self, model: SuccessModel, paths: Callable[..., Tensor], d_s: int) -> None:
+    def __init__(
+        self,
+        model: SuccessModel,
+        paths: Callable[..., Tensor],
+        d_s: int,
+        gain: str = "latent",
+    ) -> None:
         super().__init__(model=model)
         self.paths = paths
         self.d_s = d_s
+        #: The scale the derivative-free search's tolerance applies to (None: the values').
+        self.gain_scale: Callable[[Tensor], Tensor] | None = (
+            normal_cdf if gain == "probability" else None
+        )
 
     @one_point_batches
     def forward(self, X: Tensor) -> Tensor:
@@ -187,6 +197,11 @@ class IDSPolicy(Policy):
             ``num_restarts`` if fewer).
         ratio_restarts: Screened starts of the ratio's search, beside the two draws' best
             throws of least ratio (default 0: those two alone).
+        draw_gain: What a draw's derivative-free search must gain, by 1e-3, to keep its
+            step: ``"latent"`` (the draw's latent: the search climbs towards the middle of the
+            draw's success region) or ``"probability"`` (its success probability: it stops once
+            the throw is as sure as it gets, about half the rounds, and lost stones on 20 drawn
+            cells, ``docs/studies/physics.md``).
 
     The defaults (single precision, two starts per draw, the ratio searched from the draws'
     best throws alone) cost about a third of the decision time of double precision with
@@ -208,9 +223,12 @@ class IDSPolicy(Policy):
         precision: str = "single",
         draw_restarts: int | None = None,
         ratio_restarts: int | None = None,
+        draw_gain: str = "latent",
     ) -> None:
         if precision not in _PRECISIONS:
             raise InvalidInput(f"precision={precision!r} must be one of {sorted(_PRECISIONS)}")
+        if draw_gain not in _GAINS:
+            raise InvalidInput(f"draw_gain={draw_gain!r} must be one of {list(_GAINS)}")
         super().__init__(num_restarts, raw_samples)
         self.draws = _count("draws", draws, 2, 8)
         self.num_features = int(num_features)
@@ -218,6 +236,7 @@ class IDSPolicy(Policy):
         self.precision = precision
         self.draw_restarts = _count("draw_restarts", draw_restarts, 1, min(2, num_restarts))
         self.ratio_restarts = _count("ratio_restarts", ratio_restarts, 0, 0)
+        self.draw_gain = draw_gain
 
     def set_objective(self, objective: Objective) -> None:
         """Only ``success``: the ratio is defined on the success probability.
@@ -254,7 +273,7 @@ class IDSPolicy(Policy):
         tag = torch.arange(k, dtype=torch.float64).repeat_interleave(m).unsqueeze(-1)
         tagged = torch.cat([contexts.repeat(k, 1), tag], dim=-1)
         A = optimize_actions(
-            DrawIndexed(model, paths, d_s + 1),
+            DrawIndexed(model, paths, d_s + 1, gain=self.draw_gain),
             tagged,
             d_a,
             rng,

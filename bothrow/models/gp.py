@@ -759,30 +759,17 @@ class GPClassifier(ApproximateGPyTorchModel, SuccessModel):
         weights = torch.cholesky_solve((u - prior_Z).mT, L).mT  # n x M
 
         p = precision
-        F = num_features
-        # Every draw's frequencies side by side (``d x nF``) and its own (``n x d x F``); each
-        # draw's feature weights carry the features' amplitude.
-        omega_p = omega.to(p).mT.contiguous()
-        omega_all = omega_p.transpose(0, 1).reshape(d, n * F)
-        phase_p = phase.to(p)
-        phase_all = phase_p.reshape(1, n * F)
-        coef = (scale * theta).to(p)  # n x F
-        Z_p, weights_p = Z.to(p), weights.to(p)
+        omega_p, phase_p, theta_p = omega.to(p), phase.to(p), theta.to(p)
+        Z_p, weights_p, scale_p = Z.to(p), weights.to(p), scale.to(p)
         ls_p, os_p = c["lengthscale"].to(p), c["outputscale"].to(p)
-
-        def features(x: Tensor, omega_t: Tensor, phase_row: Tensor) -> Tensor:
-            """``cos(x omega + phase)``, in place where no gradient flows through it."""
-            z = torch.addmm(phase_row, x, omega_t)
-            return z.cos() if z.requires_grad else z.cos_()
 
         def residual(flat: Tensor, which: Tensor | None) -> Tensor:
             """The draws' latent less the sampled prior mean at ``flat`` (``b x d``)."""
             x = flat.to(p)
             K = kern(x, Z_p, ls_p, os_p)  # b x M
             if which is None:
-                phi = features(x, omega_all, phase_all).reshape(-1, n, F)
-                f = torch.bmm(phi.transpose(0, 1), coef.unsqueeze(-1)).squeeze(-1).mT
-                f = f + K @ weights_p.mT
+                f = scale_p * torch.cos(x @ omega_p.reshape(-1, d).mT + phase_p.reshape(1, -1))
+                f = (f.reshape(-1, n, num_features) * theta_p).sum(-1) + K @ weights_p.mT
             else:
                 w = which.reshape(-1)
                 # Each draw's features on its own points (grouped), then back in order.
@@ -790,9 +777,12 @@ class GPClassifier(ApproximateGPyTorchModel, SuccessModel):
                 counts = torch.bincount(w, minlength=n).tolist()
                 groups = x[order].split(counts)
                 rff = torch.cat(
-                    [features(g, omega_p[j], phase_p[j]) @ coef[j] for j, g in enumerate(groups)]
+                    [
+                        torch.cos(g @ omega_p[j].mT + phase_p[j]) @ theta_p[j]
+                        for j, g in enumerate(groups)
+                    ]
                 )
-                f = torch.zeros_like(rff).index_put((order,), rff)
+                f = scale_p * torch.zeros_like(rff).index_put((order,), rff)
                 f = f + (K * weights_p[w]).sum(-1)
             return f.to(flat.dtype) + c["constant"]
 

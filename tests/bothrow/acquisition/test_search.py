@@ -3,11 +3,16 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 from torch import Tensor
 
+from bothrow import Controller
+from bothrow.acquisition import IDSPolicy
 from bothrow.acquisition.base import LOCAL_TOLERANCE, optimize_actions
 from bothrow.acquisition.ids import DrawIndexed
+from bothrow.errors import InvalidInput
+from bothrow.models import GPClassifier
 from bothrow.models.base import normal_cdf
 
 T64 = torch.float64
@@ -50,7 +55,14 @@ def test_a_search_measured_on_the_probability_stops_once_the_probability_is_flat
     assert float((a_latent - on_latent.centre).norm()) < float((a_prob - on_latent.centre).norm())
 
 
-def test_a_draws_search_measures_its_progress_on_the_success_probability():
-    assert DrawIndexed.gain_scale is normal_cdf
+def test_a_draws_search_measures_its_progress_where_the_policy_says():
+    model = GPClassifier(2)
+    assert DrawIndexed(model, lambda X, which: X[:, 0], 2).gain_scale is None
+    on_probability = DrawIndexed(model, lambda X, which: X[:, 0], 2, gain="probability")
     z = torch.tensor([-3.0, 0.0, 2.5], dtype=T64)
-    assert torch.equal(DrawIndexed.gain_scale(z), normal_cdf(z))
+    assert torch.equal(on_probability.gain_scale(z), normal_cdf(z))
+    assert Controller.preset("gp-phys", seed=0).acquisition.draw_gain == "latent"
+    ctrl = Controller.preset("gp-phys:draw_gain=probability", seed=0)
+    assert ctrl.acquisition.draw_gain == "probability"
+    with pytest.raises(InvalidInput, match="draw_gain='mean'"):
+        IDSPolicy(draw_gain="mean")

@@ -405,6 +405,7 @@ register_part(
             "draw_restarts",
             "ratio_restarts",
             "draw_gain",
+            "ratio_search",
         ),
         "information-directed sampling: least squared regret per unit of information",
     ),
@@ -511,8 +512,8 @@ register_preset(
         "gp-phys",
         "Physics-informed model, binary outcomes: landing physics with learned unknowns and a "
         "GP residual; information-directed sampling (policy=ids|ts|greedy|ucb|ts-greedy with "
-        "greedy_rate; draws, side_info, precision, draw_restarts, ratio_restarts and draw_gain "
-        "for ids; "
+        "greedy_rate; draws, side_info, precision, draw_restarts, ratio_restarts, draw_gain "
+        "and ratio_search for ids; "
         "greedy=mean|lcb). Options: cell (a cell description file, TOML or JSON; the paper's "
         "cell by default), particles, predict_particles, "
         "residual, residual_scale, doubt (0: trust the cell file's ranges as stated), memory "

@@ -197,6 +197,9 @@ class IDSPolicy(Policy):
             ``num_restarts`` if fewer).
         ratio_restarts: Screened starts of the ratio's search, beside the two draws' best
             throws of least ratio (default 0: those two alone).
+        ratio_search: Search the ratio from the draws' best throws (True), or throw the
+            draws' best throw of least ratio as it is (False: a third less decision time,
+            measured in stones in ``docs/studies/physics.md``).
         draw_gain: What a draw's derivative-free search must gain, by 1e-3, to keep its
             step: ``"latent"`` (the draw's latent: the search climbs towards the middle of the
             draw's success region) or ``"probability"`` (its success probability: it stops once
@@ -224,6 +227,7 @@ class IDSPolicy(Policy):
         draw_restarts: int | None = None,
         ratio_restarts: int | None = None,
         draw_gain: str = "latent",
+        ratio_search: bool = True,
     ) -> None:
         if precision not in _PRECISIONS:
             raise InvalidInput(f"precision={precision!r} must be one of {sorted(_PRECISIONS)}")
@@ -237,6 +241,7 @@ class IDSPolicy(Policy):
         self.draw_restarts = _count("draw_restarts", draw_restarts, 1, min(2, num_restarts))
         self.ratio_restarts = _count("ratio_restarts", ratio_restarts, 0, 0)
         self.draw_gain = draw_gain
+        self.ratio_search = _flag("ratio_search", ratio_search)
 
     def set_objective(self, objective: Objective) -> None:
         """Only ``success``: the ratio is defined on the success probability.
@@ -314,6 +319,11 @@ class IDSPolicy(Policy):
         top = ratio.topk(min(2, self.draws), dim=1).indices
         picked = torch.gather(optima, 1, top.unsqueeze(-1).expand(-1, -1, action_dim))
         starts = picked if seeds is None else torch.cat([seeds, picked], dim=1)
+        if not self.ratio_search:
+            # The start of least ratio, unsearched.
+            with torch.no_grad():
+                value = acqf(_joint(contexts, starts)).reshape(m, -1)
+            return starts[torch.arange(m), value.argmax(dim=1)]
         raw = None  # no screen without screened starts
         if self.ratio_restarts > 0 and self.raw_samples is not None:
             raw = max(self.num_restarts, self.raw_samples // 4)

@@ -248,3 +248,18 @@ def test_the_earlier_search_is_an_option_and_differs_from_the_default():
     assert ctrl.space.action.contains(a1)
     a2 = fast.act(0.05, rng=np.random.default_rng(3))
     assert fast.space.action.contains(a2) and not np.array_equal(a1, a2)
+
+
+def test_without_the_ratios_search_a_draws_best_throw_is_thrown_as_it_is():
+    with pytest.raises(InvalidInput, match="ratio_search='maybe'"):
+        IDSPolicy(ratio_search="maybe")
+    bare = IDSPolicy(draws=2, num_restarts=4, raw_samples=64, ratio_search=False)
+    assert Controller.preset("gp-phys:ratio_search=false", seed=0).acquisition.ratio_search is False
+    s = torch.tensor([0.5], dtype=T64)
+    assert float(bare.choose(TwoWorlds([0.0, 0.0]), s, 1, np.random.default_rng(0))) == (
+        pytest.approx(0.5, abs=2e-3)
+    )
+    # Disagreeing draws (best throws 0.475 and 0.525): one of the two, not a throw between.
+    for i in range(3):
+        p = float(bare.choose(TwoWorlds([-1.0, 1.0]), s, 1, np.random.default_rng(i)))
+        assert min(abs(p - 0.475), abs(p - 0.525)) < 2e-3

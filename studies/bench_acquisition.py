@@ -4,6 +4,8 @@ What every step of every L-BFGS-B search of a decision pays: ``LatentUCB``, ``Pr
 ``ProbabilityEI`` on a GP classifier fitted to 300 throws (paper space, d = 4), batches of 8
 and 256 points (``b x 1 x d``), forward and backward, the median of ``--repeats`` calls in CPU
 time (``time.process_time``, one thread), so a busy machine inflates it less than wall time.
+Then the draws an information-directed decision starts from: ``GPClassifier.sample_paths``
+of 8 paths of 512 random features (single precision), drawn from the same model.
 Run it on two checkouts to compare them (``PYTHONPATH`` picks the code)::
 
     PYTHONPATH=. python -m studies.bench_acquisition --repeats 400
@@ -52,6 +54,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                 acqf(x).sum().backward()
                 times.append(time.process_time() - t)
             print(f"{name:>9} {b:>6} {np.median(times) * 1e6:>8.0f}", flush=True)
+    times = []
+    for _ in range(max(1, args.repeats // 10)):
+        t = time.process_time()
+        model.sample_paths(g, 8, 512, precision=torch.float32)
+        times.append(time.process_time() - t)
+    print(f"{'paths':>9} {8:>6} {np.median(times) * 1e6:>8.0f}  (8 draws of 512 features)")
     return 0
 
 

@@ -99,6 +99,8 @@ class DrawIndexed(AcquisitionFunction):
         d_s: int,
         gain: str = "latent",
     ) -> None:
+        if gain not in _GAINS:
+            raise InvalidInput(f"gain={gain!r} must be one of {list(_GAINS)}")
         super().__init__(model=model)
         self.paths = paths
         self.d_s = d_s
@@ -197,14 +199,14 @@ class IDSPolicy(Policy):
             ``num_restarts`` if fewer).
         ratio_restarts: Screened starts of the ratio's search, beside the two draws' best
             throws of least ratio (default 0: those two alone).
-        ratio_search: Search the ratio from the draws' best throws (True), or throw the
-            draws' best throw of least ratio as it is (False: a third less decision time,
-            measured in stones in ``docs/studies/physics.md``).
         draw_gain: What a draw's derivative-free search must gain, by 1e-3, to keep its
             step: ``"latent"`` (the draw's latent: the search climbs towards the middle of the
             draw's success region) or ``"probability"`` (its success probability: it stops once
             the throw is as sure as it gets, about half the rounds, and lost stones on 20 drawn
             cells, ``docs/studies/physics.md``).
+        ratio_search: Search the ratio from the draws' best throws (True), or throw the
+            draws' best throw of least ratio as it is (False: about a fifth less decision
+            time, and it lost stones on the same cells).
 
     The defaults (single precision, two starts per draw, the ratio searched from the draws'
     best throws alone) cost about a third of the decision time of double precision with

@@ -64,5 +64,7 @@ def test_a_draws_search_measures_its_progress_where_the_policy_says():
     assert Controller.preset("gp-phys", seed=0).acquisition.draw_gain == "latent"
     ctrl = Controller.preset("gp-phys:draw_gain=probability", seed=0)
     assert ctrl.acquisition.draw_gain == "probability"
+    with pytest.raises(InvalidInput, match="gain='mean'"):
+        DrawIndexed(model, lambda X, which: X[:, 0], 2, gain="mean")
     with pytest.raises(InvalidInput, match="draw_gain='mean'"):
         IDSPolicy(draw_gain="mean")

@@ -37,6 +37,7 @@ side tells them apart.
 
 from __future__ import annotations
 
+import functools
 import inspect
 from collections.abc import Callable
 
@@ -62,6 +63,12 @@ _PRECISIONS = {"double": torch.float64, "single": torch.float32}
 
 #: The scales a draw's search may measure its progress on.
 _GAINS = ("latent", "probability")
+
+
+@functools.lru_cache(maxsize=64)
+def _takes_precision(fn: Callable[..., object]) -> bool:
+    """Whether a ``sample_paths`` function takes a ``precision`` (read once per function)."""
+    return "precision" in inspect.signature(fn).parameters
 
 
 def _count(name: str, value: object, least: int, default: int) -> int:
@@ -273,7 +280,12 @@ class IDSPolicy(Policy):
         k = self.draws
         gen = torch.Generator().manual_seed(int(rng.integers(2**63 - 1)))
         extra = {}
-        if "precision" in inspect.signature(sample_paths).parameters:
+        fn = getattr(sample_paths, "__func__", sample_paths)
+        try:
+            precise = _takes_precision(fn)
+        except TypeError:  # an unhashable callable: read its signature each time
+            precise = "precision" in inspect.signature(fn).parameters
+        if precise:
             extra["precision"] = _PRECISIONS[self.precision]
         paths = sample_paths(gen, k, self.num_features, **extra)
         # Every draw's best throw at every context, as one batched search.

@@ -37,9 +37,8 @@ side tells them apart.
 
 from __future__ import annotations
 
-import functools
 import inspect
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 
 import numpy as np
 import torch
@@ -65,10 +64,11 @@ _PRECISIONS = {"double": torch.float64, "single": torch.float32}
 _GAINS = ("latent", "probability")
 
 
-@functools.lru_cache(maxsize=64)
-def _takes_precision(fn: Callable[..., object]) -> bool:
-    """Whether a ``sample_paths`` function takes a ``precision`` (read once per function)."""
-    return "precision" in inspect.signature(fn).parameters
+def _one_of(name: str, value: object, choices: Collection[str]) -> str:
+    """A named choice among ``choices``."""
+    if not isinstance(value, str) or value not in choices:
+        raise InvalidInput(f"{name}={value!r} must be one of {sorted(choices)}")
+    return value
 
 
 def _count(name: str, value: object, least: int, default: int) -> int:
@@ -106,8 +106,7 @@ class DrawIndexed(AcquisitionFunction):
         d_s: int,
         gain: str = "latent",
     ) -> None:
-        if gain not in _GAINS:
-            raise InvalidInput(f"gain={gain!r} must be one of {list(_GAINS)}")
+        gain = _one_of("gain", gain, _GAINS)
         super().__init__(model=model)
         self.paths = paths
         self.d_s = d_s
@@ -238,18 +237,14 @@ class IDSPolicy(Policy):
         draw_gain: str = "latent",
         ratio_search: bool = True,
     ) -> None:
-        if precision not in _PRECISIONS:
-            raise InvalidInput(f"precision={precision!r} must be one of {sorted(_PRECISIONS)}")
-        if draw_gain not in _GAINS:
-            raise InvalidInput(f"draw_gain={draw_gain!r} must be one of {list(_GAINS)}")
         super().__init__(num_restarts, raw_samples)
         self.draws = _count("draws", draws, 2, 8)
         self.num_features = int(num_features)
         self.side_info = _flag("side_info", side_info)
-        self.precision = precision
+        self.precision = _one_of("precision", precision, _PRECISIONS)
         self.draw_restarts = _count("draw_restarts", draw_restarts, 1, min(2, num_restarts))
         self.ratio_restarts = _count("ratio_restarts", ratio_restarts, 0, 0)
-        self.draw_gain = draw_gain
+        self.draw_gain = _one_of("draw_gain", draw_gain, _GAINS)
         self.ratio_search = _flag("ratio_search", ratio_search)
 
     def set_objective(self, objective: Objective) -> None:
@@ -280,12 +275,7 @@ class IDSPolicy(Policy):
         k = self.draws
         gen = torch.Generator().manual_seed(int(rng.integers(2**63 - 1)))
         extra = {}
-        fn = getattr(sample_paths, "__func__", sample_paths)
-        try:
-            precise = _takes_precision(fn)
-        except TypeError:  # an unhashable callable: read its signature each time
-            precise = "precision" in inspect.signature(fn).parameters
-        if precise:
+        if "precision" in inspect.signature(sample_paths).parameters:
             extra["precision"] = _PRECISIONS[self.precision]
         paths = sample_paths(gen, k, self.num_features, **extra)
         # Every draw's best throw at every context, as one batched search.

@@ -324,9 +324,12 @@ class IDSPolicy(Policy):
         picked = torch.gather(optima, 1, top.unsqueeze(-1).expand(-1, -1, action_dim))
         starts = picked if seeds is None else torch.cat([seeds, picked], dim=1)
         if not self.ratio_search:
-            # The start of least ratio, unsearched.
-            with torch.no_grad():
-                value = acqf(_joint(contexts, starts)).reshape(m, -1)
+            # The start of least ratio, unsearched (the draws' ratios are known already).
+            value = torch.gather(ratio, 1, top)
+            if seeds is not None:
+                with torch.no_grad():
+                    seeded = acqf(_joint(contexts, starts[:, : seeds.shape[1]])).reshape(m, -1)
+                value = torch.cat([seeded, value], dim=1)
             return starts[torch.arange(m), value.argmax(dim=1)]
         raw = None  # no screen without screened starts
         if self.ratio_restarts > 0 and self.raw_samples is not None:

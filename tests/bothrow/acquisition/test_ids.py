@@ -263,3 +263,14 @@ def test_without_the_ratios_search_a_draws_best_throw_is_thrown_as_it_is():
     for i in range(3):
         p = float(bare.choose(TwoWorlds([-1.0, 1.0]), s, 1, np.random.default_rng(i)))
         assert min(abs(p - 0.475), abs(p - 0.525)) < 2e-3
+
+
+def test_without_the_ratios_search_a_seed_of_lesser_ratio_is_thrown():
+    bare = IDSPolicy(draws=2, num_restarts=4, raw_samples=64, ratio_search=False)
+    s = torch.tensor([[0.5]], dtype=T64)
+    seed = torch.tensor([[[0.478]]], dtype=T64)  # between the draws' bests: the least ratio
+    a = bare.choose_many(TwoWorlds([-1.0, 1.0]), s, 1, np.random.default_rng(0), seeds=seed)
+    assert float(a[0, 0]) == 0.478
+    far = torch.tensor([[[0.9]]], dtype=T64)  # a throw both draws expect to miss
+    a = bare.choose_many(TwoWorlds([-1.0, 1.0]), s, 1, np.random.default_rng(0), seeds=far)
+    assert min(abs(float(a[0, 0]) - 0.475), abs(float(a[0, 0]) - 0.525)) < 2e-3

@@ -406,6 +406,7 @@ register_part(
             "ratio_restarts",
             "draw_gain",
             "ratio_search",
+            "info",
         ),
         "information-directed sampling: least squared regret per unit of information",
     ),
@@ -512,8 +513,8 @@ register_preset(
         "gp-phys",
         "Physics-informed model, binary outcomes: landing physics with learned unknowns and a "
         "GP residual; information-directed sampling (policy=ids|ts|greedy|ucb|ts-greedy with "
-        "greedy_rate; draws, side_info, precision, draw_restarts, ratio_restarts, draw_gain "
-        "and ratio_search for ids; "
+        "greedy_rate; draws, side_info, precision, draw_restarts, ratio_restarts, draw_gain, "
+        "ratio_search and info for ids; "
         "greedy=mean|lcb). Options: cell (a cell description file, TOML or JSON; the paper's "
         "cell by default), particles, predict_particles, "
         "residual, residual_scale, doubt (0: trust the cell file's ranges as stated), memory "

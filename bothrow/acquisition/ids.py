@@ -33,6 +33,18 @@ with ``q_k`` the share of draw ``k``'s misses that land short (its cell's physic
 classes it is the binary ``v`` above; a throw whose misses would land short under some draws
 and long under others now counts as informative even where the draws agree on ``p``: its
 side tells them apart.
+
+**The information as entropy** (``info="entropy"``). Russo and Van Roy's ratio divides by the
+mutual information between the outcome and the optimum; with each draw's best throw distinct,
+the optimum names the draw, so it is the mutual information between the outcome and the draw,
+
+.. math:: I(a) = \sum_c \Big[ H\big(\bar p_c(a)\big) - \frac1K \sum_k H\big(p_{k,c}(a)\big)
+    \Big], \qquad H(q) = -q \log q,
+
+over the two classes (three with sides), used halved: near a probability of one half it is the
+variance form, ``I / 2 ~ v / (4 \bar p (1 - \bar p))``; where the draws agree that a throw
+almost surely lands but not how surely (0.97 against 0.99) it is many times the variance, so
+a throw the line wants anyway can also be the one that teaches.
 """
 
 from __future__ import annotations
@@ -62,6 +74,20 @@ _PRECISIONS = {"double": torch.float64, "single": torch.float32}
 
 #: The scales a draw's search may measure its progress on.
 _GAINS = ("latent", "probability")
+
+#: The information terms of the ratio: the draws' variance of the outcome's probabilities, or
+#: the mutual information between the outcome and the draw.
+_INFOS = ("variance", "entropy")
+
+
+def _unit(p: Tensor) -> Tensor:
+    """Probabilities clipped to ``[0, 1]`` (a class's share may round a hair below 0)."""
+    return p.clamp(0.0, 1.0)
+
+
+def _entropy(p: Tensor) -> Tensor:
+    """``-sum p log p`` of class probabilities, elementwise (``0 log 0 = 0``)."""
+    return -torch.special.xlogy(p, p)
 
 
 def _one_of(name: str, value: object, choices: Collection[str]) -> str:
@@ -135,9 +161,15 @@ class InformationRatio(AcquisitionFunction):
             starts from them).
         sides: Count the information of a miss's side (three outcome classes); needs
             ``paths.classes`` (the draws' latents and short shares).
+        info: ``"variance"`` (the draws' variance of the classes' probabilities, halved over
+            three classes) or ``"entropy"`` (the mutual information between the outcome and
+            the draw, halved: the variance form near a probability of one half, larger
+            where the draws agree that a throw almost surely lands or misses but not how
+            surely).
 
     Raises:
-        InvalidInput: For ``sides`` with paths that do not say where a miss lands.
+        InvalidInput: For ``sides`` with paths that do not say where a miss lands, or an
+            unknown ``info``.
     """
 
     def __init__(
@@ -148,7 +180,9 @@ class InformationRatio(AcquisitionFunction):
         best: Tensor,
         optima: Tensor,
         sides: bool = False,
+        info: str = "variance",
     ) -> None:
+        info = _one_of("info", info, _INFOS)
         super().__init__(model=model)
         if sides and getattr(paths, "classes", None) is None:
             raise InvalidInput("sides=True needs paths that say where a miss lands (classes)")
@@ -157,6 +191,7 @@ class InformationRatio(AcquisitionFunction):
         self.best = best
         self.optima = optima
         self.sides = bool(sides)
+        self.info = info
 
     @one_point_batches
     def forward(self, X: Tensor) -> Tensor:
@@ -164,17 +199,26 @@ class InformationRatio(AcquisitionFunction):
         X = X.squeeze(-2)
         d_s = self.contexts.shape[-1]
         row = torch.cdist(X[:, :d_s].detach(), self.contexts).argmin(dim=1)
+        classes: tuple[Tensor, ...]
         if self.sides:
             f, short_share = self.paths.classes(X)  # type: ignore[attr-defined]
             p = normal_cdf(f)
             short = (1.0 - p) * short_share
-            info = 0.5 * (
-                p.var(-1, correction=0)
-                + short.var(-1, correction=0)
-                + (1.0 - p - short).var(-1, correction=0)
-            )
+            classes = (p, short, 1.0 - p - short)
         else:
             p = normal_cdf(self.paths(X))
+            classes = (p, 1.0 - p)
+        if self.info == "entropy":
+            # I(outcome; draw) = H(mean over draws) - mean over draws of H, summed over classes.
+            info = 0.5 * sum(
+                (_entropy(q.mean(-1)) - _entropy(q).mean(-1) for q in map(_unit, classes)),
+                start=torch.zeros_like(p[..., 0]),
+            ).clamp_min(0.0)
+        elif self.sides:
+            info = 0.5 * sum(
+                (q.var(-1, correction=0) for q in classes), start=torch.zeros_like(p[..., 0])
+            )
+        else:
             info = p.var(-1, correction=0)
         # A draw's search may have missed a better throw than its best: the best is at least p.
         best = torch.maximum(self.best[row], p)
@@ -213,6 +257,9 @@ class IDSPolicy(Policy):
         ratio_search: Search the ratio from the draws' best throws (True), or throw the
             draws' best throw of least ratio as it is (False: about a fifth less decision
             time, and it lost stones on the same cells).
+        info: The ratio's information term: ``"variance"`` (the variance form) or
+            ``"entropy"`` (the mutual information between the outcome and the draw,
+            :class:`InformationRatio`).
 
     The defaults (single precision, two starts per draw, the ratio searched from the draws'
     best throws alone) cost about a third of the decision time of double precision with
@@ -236,6 +283,7 @@ class IDSPolicy(Policy):
         ratio_restarts: int | None = None,
         draw_gain: str = "latent",
         ratio_search: bool = True,
+        info: str = "variance",
     ) -> None:
         super().__init__(num_restarts, raw_samples)
         self.draws = _count("draws", draws, 2, 8)
@@ -246,6 +294,7 @@ class IDSPolicy(Policy):
         self.ratio_restarts = _count("ratio_restarts", ratio_restarts, 0, 0)
         self.draw_gain = _one_of("draw_gain", draw_gain, _GAINS)
         self.ratio_search = _flag("ratio_search", ratio_search)
+        self.info = _one_of("info", info, _INFOS)
 
     def set_objective(self, objective: Objective) -> None:
         """Only ``success``: the ratio is defined on the success probability.
@@ -297,7 +346,9 @@ class IDSPolicy(Policy):
         optima = A.reshape(k, m, d_a).transpose(0, 1)
         sides = self.side_info and bool(getattr(model, "sides", False))
         sides = sides and getattr(paths, "classes", None) is not None
-        return InformationRatio(model, paths, contexts, best.reshape(k, m).mT, optima, sides)
+        return InformationRatio(
+            model, paths, contexts, best.reshape(k, m).mT, optima, sides, self.info
+        )
 
     def choose_many(
         self,

@@ -274,3 +274,82 @@ def test_without_the_ratios_search_a_seed_of_lesser_ratio_is_thrown():
     far = torch.tensor([[[0.9]]], dtype=T64)  # a throw both draws expect to miss
     a = bare.choose_many(TwoWorlds([-1.0, 1.0]), s, 1, np.random.default_rng(0), seeds=far)
     assert min(abs(float(a[0, 0]) - 0.475), abs(float(a[0, 0]) - 0.525)) < 2e-3
+
+
+def _bits(p: np.ndarray) -> np.ndarray:
+    """Entropy (nats) of class probabilities, elementwise, by hand."""
+    return np.where(p > 0, -p * np.log(np.where(p > 0, p, 1.0)), 0.0)
+
+
+def test_entropy_information_by_hand_binary_and_with_sides():
+    contexts = torch.tensor([[0.5]], dtype=T64)
+    best = torch.tensor([[0.999, 0.9999]], dtype=T64)
+    optima = torch.zeros(1, 2, 1, dtype=T64)
+    X = torch.tensor([[[0.5, 0.45]]], dtype=T64)
+    p = normal_cdf(torch.tensor([1.95 - 0.65, 1.95 + 0.65], dtype=T64)).numpy()
+    regret = float((best[0].numpy() - p).mean())
+    # Binary: I = h(mean p) - mean h(p_k), halved.
+    mi = sum(_bits(q.mean()) - _bits(q).mean() for q in (p, 1 - p))
+    model = TwoWorlds([-1.0, 1.0])
+    acqf = InformationRatio(
+        model, model.sample_paths(None, 2), contexts, best, optima, info="entropy"
+    )
+    assert float(acqf(X)) == pytest.approx(-regret / (0.5 * mi) ** 0.5, rel=1e-6)
+    # Three classes: in, short, long.
+    share = np.array([0.9, 0.2])
+    short = (1 - p) * share
+    classes = (p, short, 1 - p - short)
+    mi3 = sum(_bits(q.mean()) - _bits(q).mean() for q in classes)
+    sided = SidedWorlds([-1.0, 1.0], list(share))
+    acqf = InformationRatio(
+        sided, sided.sample_paths(None, 2), contexts, best, optima, True, "entropy"
+    )
+    assert float(acqf(X)) == pytest.approx(-regret / (0.5 * mi3) ** 0.5, rel=1e-6)
+    assert mi3 > mi  # a miss's side tells more
+
+
+def test_entropy_information_weighs_throws_the_draws_agree_are_near_sure():
+    # Two pairs of draws with the same spread of p: near one half and near one.
+    contexts = torch.tensor([[0.5]], dtype=T64)
+    X = torch.tensor([[[0.5, 0.45]]], dtype=T64)
+    optima = torch.zeros(1, 2, 1, dtype=T64)
+
+    class Fixed(TwoWorlds):
+        def __init__(self, p: list[float]) -> None:
+            super().__init__([0.0, 0.0])
+            self.f = torch.special.ndtri(torch.tensor(p, dtype=T64))
+
+        def sample_paths(self, generator, n, num_features=512):
+            return lambda X, which=None: self.f.expand(*X.shape[:-1], 2)
+
+    def info(p: list[float], form: str) -> float:
+        model = Fixed(p)
+        best = torch.tensor([[1.0, 1.0]], dtype=T64)
+        regret = float((1.0 - torch.tensor(p, dtype=T64)).mean())
+        acqf = InformationRatio(
+            model, model.sample_paths(None, 2), contexts, best, optima, info=form
+        )
+        return (regret / -float(acqf(X))) ** 2
+
+    middle, sure = [0.49, 0.51], [0.97, 0.99]
+    assert info(middle, "variance") == pytest.approx(info(sure, "variance"), rel=1e-6)
+    assert info(middle, "entropy") == pytest.approx(info(middle, "variance"), rel=0.01)
+    assert info(sure, "entropy") > 10.0 * info(sure, "variance")
+
+
+def test_the_information_form_is_an_option_named_in_its_error():
+    assert IDSPolicy().info == "variance" and IDSPolicy(info="entropy").info == "entropy"
+    with pytest.raises(InvalidInput, match="info='bits'"):
+        IDSPolicy(info="bits")
+    model = TwoWorlds([-1.0, 1.0])
+    with pytest.raises(InvalidInput, match="info='bits'"):
+        InformationRatio(
+            model,
+            model.sample_paths(None, 2),
+            torch.zeros(1, 1, dtype=T64),
+            torch.ones(1, 2),
+            torch.zeros(1, 2, 1),
+            info="bits",
+        )
+    ctrl = Controller.preset("gp-phys:info=entropy", seed=0)
+    assert ctrl.acquisition.info == "entropy"

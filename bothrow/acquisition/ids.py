@@ -34,7 +34,8 @@ classes it is the binary ``v`` above; a throw whose misses would land short unde
 and long under others now counts as informative even where the draws agree on ``p``: its
 side tells them apart.
 
-**The information as entropy** (``info="entropy"``). Russo and Van Roy's ratio divides by the
+**The information as entropy** (``info="entropy"``, the default; ``"variance"`` is the ``v``
+above). Russo and Van Roy's ratio divides by the
 mutual information between the outcome and the optimum; with each draw's best throw distinct,
 the optimum names the draw, so it is the mutual information between the outcome and the draw,
 
@@ -180,7 +181,7 @@ class InformationRatio(AcquisitionFunction):
         best: Tensor,
         optima: Tensor,
         sides: bool = False,
-        info: str = "variance",
+        info: str = "entropy",
     ) -> None:
         info = _one_of("info", info, _INFOS)
         super().__init__(model=model)
@@ -257,14 +258,16 @@ class IDSPolicy(Policy):
         ratio_search: Search the ratio from the draws' best throws (True), or throw the
             draws' best throw of least ratio as it is (False: about a fifth less decision
             time, and it lost stones on the same cells).
-        info: The ratio's information term: ``"variance"`` (the variance form) or
-            ``"entropy"`` (the mutual information between the outcome and the draw,
-            :class:`InformationRatio`).
+        info: The ratio's information term: ``"entropy"`` (the default: the mutual
+            information between the outcome and the draw, :class:`InformationRatio`) or
+            ``"variance"`` (the variance form, the earlier default).
 
     The defaults (single precision, two starts per draw, the ratio searched from the draws'
     best throws alone) cost about a third of the decision time of double precision with
     ``num_restarts`` starts per draw and half as many screened starts of the ratio, and lost
-    no stone on 20 cells drawn from the prior (``docs/studies/physics.md``).
+    no stone on 20 cells drawn from the prior; the entropy form missed 1.25-1.55 fewer stones
+    in 100 there than the variance form, and 1.3-3.3 fewer on 12 rim worlds
+    (``docs/studies/physics.md``).
     """
 
     name = "ids"
@@ -283,7 +286,7 @@ class IDSPolicy(Policy):
         ratio_restarts: int | None = None,
         draw_gain: str = "latent",
         ratio_search: bool = True,
-        info: str = "variance",
+        info: str = "entropy",
     ) -> None:
         super().__init__(num_restarts, raw_samples)
         self.draws = _count("draws", draws, 2, 8)

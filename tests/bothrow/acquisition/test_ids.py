@@ -49,7 +49,9 @@ def test_information_ratio_by_hand():
     paths = model.sample_paths(None, 2)
     contexts = torch.tensor([[0.5]], dtype=T64)
     best = torch.tensor([[0.999, 0.9999]], dtype=T64)
-    acqf = InformationRatio(model, paths, contexts, best, torch.zeros(1, 2, 1, dtype=T64))
+    acqf = InformationRatio(
+        model, paths, contexts, best, torch.zeros(1, 2, 1, dtype=T64), info="variance"
+    )
     X = torch.tensor([[[0.5, 0.45]]], dtype=T64)
     # f = 2 - 20 * 0.05^2 = 1.95 -/+ 0.65 for the two draws.
     p = normal_cdf(torch.tensor([1.95 - 0.65, 1.95 + 0.65], dtype=T64))
@@ -143,7 +145,9 @@ def test_side_information_by_hand():
     paths = model.sample_paths(None, 2)
     contexts = torch.tensor([[0.5]], dtype=T64)
     best = torch.tensor([[0.999, 0.9999]], dtype=T64)
-    acqf = InformationRatio(model, paths, contexts, best, torch.zeros(1, 2, 1, dtype=T64), True)
+    acqf = InformationRatio(
+        model, paths, contexts, best, torch.zeros(1, 2, 1, dtype=T64), True, "variance"
+    )
     X = torch.tensor([[[0.5, 0.45]]], dtype=T64)
     p = normal_cdf(torch.tensor([1.95 - 0.65, 1.95 + 0.65], dtype=T64))
     short = (1 - p) * torch.tensor([0.9, 0.2], dtype=T64)
@@ -338,7 +342,7 @@ def test_entropy_information_weighs_throws_the_draws_agree_are_near_sure():
 
 
 def test_the_information_form_is_an_option_named_in_its_error():
-    assert IDSPolicy().info == "variance" and IDSPolicy(info="entropy").info == "entropy"
+    assert IDSPolicy().info == "entropy" and IDSPolicy(info="variance").info == "variance"
     with pytest.raises(InvalidInput, match="info='bits'"):
         IDSPolicy(info="bits")
     model = TwoWorlds([-1.0, 1.0])
@@ -351,5 +355,6 @@ def test_the_information_form_is_an_option_named_in_its_error():
             torch.zeros(1, 2, 1),
             info="bits",
         )
-    ctrl = Controller.preset("gp-phys:info=entropy", seed=0)
-    assert ctrl.acquisition.info == "entropy"
+    assert Controller.preset("gp-phys", seed=0).acquisition.info == "entropy"
+    ctrl = Controller.preset("gp-phys:info=variance", seed=0)
+    assert ctrl.acquisition.info == "variance"

@@ -87,7 +87,7 @@ def _unit(p: Tensor) -> Tensor:
 
 
 def _entropy(p: Tensor) -> Tensor:
-    """``-sum p log p`` of class probabilities, elementwise (``0 log 0 = 0``)."""
+    """``-p log p`` of class probabilities, elementwise (``0 log 0 = 0``)."""
     return -torch.special.xlogy(p, p)
 
 

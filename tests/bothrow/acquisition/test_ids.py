@@ -280,7 +280,7 @@ def test_without_the_ratios_search_a_seed_of_lesser_ratio_is_thrown():
     assert min(abs(float(a[0, 0]) - 0.475), abs(float(a[0, 0]) - 0.525)) < 2e-3
 
 
-def _bits(p: np.ndarray) -> np.ndarray:
+def _nats(p: np.ndarray) -> np.ndarray:
     """Entropy (nats) of class probabilities, elementwise, by hand."""
     return np.where(p > 0, -p * np.log(np.where(p > 0, p, 1.0)), 0.0)
 
@@ -293,7 +293,7 @@ def test_entropy_information_by_hand_binary_and_with_sides():
     p = normal_cdf(torch.tensor([1.95 - 0.65, 1.95 + 0.65], dtype=T64)).numpy()
     regret = float((best[0].numpy() - p).mean())
     # Binary: I = h(mean p) - mean h(p_k), halved.
-    mi = sum(_bits(q.mean()) - _bits(q).mean() for q in (p, 1 - p))
+    mi = sum(_nats(q.mean()) - _nats(q).mean() for q in (p, 1 - p))
     model = TwoWorlds([-1.0, 1.0])
     acqf = InformationRatio(
         model, model.sample_paths(None, 2), contexts, best, optima, info="entropy"
@@ -303,7 +303,7 @@ def test_entropy_information_by_hand_binary_and_with_sides():
     share = np.array([0.9, 0.2])
     short = (1 - p) * share
     classes = (p, short, 1 - p - short)
-    mi3 = sum(_bits(q.mean()) - _bits(q).mean() for q in classes)
+    mi3 = sum(_nats(q.mean()) - _nats(q).mean() for q in classes)
     sided = SidedWorlds([-1.0, 1.0], list(share))
     acqf = InformationRatio(
         sided, sided.sample_paths(None, 2), contexts, best, optima, True, "entropy"
